@@ -1,0 +1,92 @@
+"""Benchmarks in the fixed JSON shape of ``crp bench NAME --json``. Each benchmark measures its
+baseline in the same run and reports ratios, never absolute pass/fail timings in tests.
+
+A benchmark is a module in :mod:`planner.bench.benches` defining ``BENCH``, ``SUMMARY`` and
+``run(repeats: int | None, progress_factory) -> dict`` (use :func:`figure`, :func:`ratio` and
+:func:`bench_result`). Scripts under ``benchmarks/`` call the same functions.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+import pkgutil
+import platform
+import time
+from types import ModuleType
+from typing import Callable
+
+import numpy as np
+
+from planner.errors import RequestError
+
+
+def _bench_modules() -> dict[str, ModuleType]:
+    import planner.bench.benches as benches
+
+    found = {}
+    for info in pkgutil.iter_modules(benches.__path__):
+        module = importlib.import_module(f"planner.bench.benches.{info.name}")
+        if hasattr(module, "BENCH"):
+            found[module.BENCH] = module
+    return found
+
+
+def bench_names() -> dict[str, str]:
+    return {name: module.SUMMARY for name, module in sorted(_bench_modules().items())}
+
+
+def get_bench(name: str) -> ModuleType:
+    modules = _bench_modules()
+    if name not in modules:
+        raise RequestError(f"unknown benchmark '{name}'; benchmarks: {', '.join(sorted(modules)) or 'none'}")
+    return modules[name]
+
+
+def machine() -> str:
+    import casadi
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        with open("/proc/cpuinfo") as handle:
+            for line in handle:
+                if line.startswith("model name"):
+                    cpu = line.split(":", 1)[1].strip()
+                    break
+    except OSError:
+        pass
+    return (f"{cpu}, {os.cpu_count()} cores, python {platform.python_version()}, numpy {np.__version__}, "
+            f"casadi {casadi.__version__}")
+
+
+def time_calls(fn: Callable[[], object], n: int, warmup: int = 1) -> np.ndarray:
+    """Wall times (s) of n calls after ``warmup`` untimed calls."""
+    for _ in range(warmup):
+        fn()
+    out = np.empty(n)
+    for k in range(n):
+        t0 = time.perf_counter()
+        fn()
+        out[k] = time.perf_counter() - t0
+    return out
+
+
+def figure(name: str, samples_s, unit: str = "ms") -> dict:
+    scale = {"ms": 1e3, "s": 1.0, "us": 1e6}[unit]
+    arr = np.asarray(samples_s, dtype=float) * scale
+    return {"name": name, "unit": unit, "median": float(np.median(arr)), "min": float(np.min(arr)),
+            "max": float(np.max(arr)), "n": int(arr.size)}
+
+
+def ratio(name: str, value: float, target: float | None = None, better: str = "higher") -> dict:
+    out = {"name": name, "value": float(value)}
+    if target is not None:
+        out["target"] = float(target)
+        out["pass"] = bool(value >= target if better == "higher" else value <= target)
+    return out
+
+
+def bench_result(bench: str, figures: list[dict], ratios: list[dict], **extra) -> dict:
+    out = {"bench": bench, "machine": machine(), "figures": figures, "ratios": ratios}
+    out.update(extra)
+    return out

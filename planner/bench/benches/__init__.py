@@ -1,0 +1,1 @@
+"""One module per benchmark (discovered by :mod:`planner.bench`)."""

@@ -1,0 +1,29 @@
+"""The ``crp`` command line. Each subcommand is one module in :mod:`planner.cli.commands` with a
+``register(subparsers, common)`` function; :mod:`planner.cli.main` discovers them."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+
+@dataclass
+class Output:
+    """What a command returns: ``data`` is printed as the single JSON object under ``--json``;
+    ``text`` is what a human sees otherwise."""
+
+    data: dict[str, Any]
+    text: str = ""
+    exit_code: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+def parse_floats(text: str, what: str) -> list[float]:
+    """'1,2.5,3' -> [1.0, 2.5, 3.0] with an error naming the argument."""
+    from planner.errors import RequestError
+
+    try:
+        values = [float(v) for v in text.split(",") if v.strip() != ""]
+    except ValueError:
+        raise RequestError(f"{what}: got {text!r}, expected comma-separated numbers like 1.0,2.0") from None
+    return values

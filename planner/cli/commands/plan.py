@@ -1,0 +1,129 @@
+"""``crp plan``: plan a tip path for a robot and write the trajectory (JSON, CSV) and a plot."""
+
+from __future__ import annotations
+
+import json
+import tomllib
+from pathlib import Path
+
+from planner.cli import Output, parse_floats
+from planner.errors import RequestError
+from planner.paths import PRESETS, TYPES, preset_duration
+from planner.progress import Progress
+from planner.request import LIMIT_KEYS, PlanRequest
+
+DEFAULT_ROBOT = "seed001-tdcr"
+DEFAULT_MODEL = "cc"
+
+
+def register(sub, common) -> None:
+    p = sub.add_parser("plan", parents=[common], help="plan a trajectory for a tip path",
+                       description="Plan a time-parametrised actuator trajectory that moves the tip along a path.")
+    p.add_argument("--robot", default=DEFAULT_ROBOT, help=f"built-in robot or .toml path (default {DEFAULT_ROBOT})")
+    p.add_argument("--path", default="circle",
+                   help=f"a preset ({', '.join(PRESETS)}) or a path type ({', '.join(TYPES)}); default circle")
+    p.add_argument("--path-file", help="JSON or TOML file holding a path object (or a whole plan request)")
+    p.add_argument("--center", help="circle centre x,y[,z] in m")
+    p.add_argument("--radius", type=float, help="circle radius in m")
+    p.add_argument("--start", help="line/s-shape start x,y[,z] in m")
+    p.add_argument("--end", help="line end x,y[,z] in m")
+    p.add_argument("--corner", help="square corner x,y[,z] in m")
+    p.add_argument("--side", type=float, help="square side in m")
+    p.add_argument("--points", help="polyline/spline points 'x,y;x,y;...' in m")
+    p.add_argument("--duration", type=float, help="duration in s (default: the preset's, else time-optimal)")
+    p.add_argument("--model", default=DEFAULT_MODEL, help=f"mechanics model (default {DEFAULT_MODEL}); see `crp models`")
+    p.add_argument("--rate", type=float, default=100.0, help="trajectory sample rate in Hz (default 100)")
+    p.add_argument("--waypoints", type=int, default=101, help="inverse solves along the path (default 101)")
+    p.add_argument("--limit", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"override a limit ({', '.join(LIMIT_KEYS)}); repeatable")
+    p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.set_defaults(func=run)
+
+
+def _path_spec(args) -> dict:
+    geometry = {"center": args.center, "radius": args.radius, "start": args.start, "end": args.end,
+                "corner": args.corner, "side": args.side, "points": args.points}
+    given = {k: v for k, v in geometry.items() if v is not None}
+    if not given:
+        if args.path in PRESETS:
+            return {"preset": args.path}
+        raise RequestError(f"--path {args.path}: give its geometry (e.g. --center/--radius for a circle) "
+                           f"or use a preset: {', '.join(PRESETS)}")
+    spec = dict(PRESETS[args.path]["path"]) if args.path in PRESETS else {"type": args.path}
+    for key, value in given.items():
+        if key in ("radius", "side"):
+            spec[key] = value
+        elif key == "points":
+            spec[key] = [parse_floats(p, "--points") for p in value.split(";") if p.strip()]
+        else:
+            spec[key] = parse_floats(value, f"--{key}")
+    return spec
+
+
+def _read_file(path: str) -> dict:
+    text = Path(path).read_text()
+    try:
+        return tomllib.loads(text) if path.endswith(".toml") else json.loads(text)
+    except (json.JSONDecodeError, tomllib.TOMLDecodeError) as exc:
+        raise RequestError(f"{path}: cannot parse ({exc})") from None
+
+
+def build_request(args) -> PlanRequest:
+    if args.path_file:
+        data = _read_file(args.path_file)
+        if "robot" in data:  # a whole request
+            return PlanRequest.from_dict(data)
+        path_spec = data
+    else:
+        path_spec = _path_spec(args)
+    duration = args.duration
+    if duration is None and "preset" in path_spec:
+        duration = preset_duration(path_spec["preset"])
+    limits = {}
+    for item in args.limit:
+        key, _, value = item.partition("=")
+        if not value:
+            raise RequestError(f"--limit {item!r}: expected KEY=VALUE, e.g. min_tension=0.5")
+        values = parse_floats(value, f"--limit {key}")
+        limits[key] = values[0] if len(values) == 1 else values
+    return PlanRequest.from_dict({"robot": args.robot, "path": path_spec, "model": args.model,
+                                  "duration": duration, "rate": args.rate, "waypoints": args.waypoints,
+                                  "limits": limits})
+
+
+def write_outputs(traj, out_dir: Path) -> dict:
+    from planner.plots import plot_trajectory
+
+    out_dir.mkdir(parents=True, exist_ok=True)
+    files = {"json": str(traj.write_json(out_dir / "trajectory.json")),
+             "csv": str(traj.write_csv(out_dir / "trajectory.csv")),
+             "plot": str(plot_trajectory(traj, out_dir / "trajectory.png"))}
+    return files
+
+
+def summarize(traj, files: dict) -> dict:
+    cmd = traj.commanded
+    return {
+        "robot": traj.robot, "model": traj.model, "actuation": traj.actuation,
+        "duration_s": traj.duration, "samples": len(traj.time), "checksum": traj.checksum(),
+        "joint_names": traj.joint_names,
+        "actuator_min": cmd.min(axis=0).tolist(), "actuator_max": cmd.max(axis=0).tolist(),
+        "tracking_error_max_m": traj.meta.get("tracking_error_max_m"),
+        "optimal_duration_s": traj.meta.get("optimal_duration_s"),
+        "timings": traj.meta.get("timings", {}), "files": files,
+    }
+
+
+def run(args) -> Output:
+    from planner.pipeline import plan
+
+    request = build_request(args)
+    traj = plan(request, progress_factory=lambda total, label: Progress(total, label))
+    files = write_outputs(traj, Path(args.out))
+    data = summarize(traj, files)
+    unit = "N" if traj.actuation == "tension" else "m"
+    text = (f"planned {traj.robot} with model {traj.model}: {traj.duration:.2f} s, {len(traj.time)} samples\n"
+            f"  actuators ({unit}): " + ", ".join(
+                f"{n} [{lo:.4g}, {hi:.4g}]" for n, lo, hi in zip(traj.joint_names, data['actuator_min'], data['actuator_max']))
+            + f"\n  wrote {files['json']}, {files['csv']}, {files['plot']}")
+    return Output(data, text)

@@ -1,0 +1,73 @@
+"""Validation suites: each compares a model against something it was not built from (reference
+solutions, published figures, measured data) and reports cases in the fixed JSON shape of
+``crp validate SUITE --json``.
+
+A suite is a module in :mod:`planner.validation.suites` defining ``SUITE`` (its name), ``SUMMARY``
+and ``run(progress_factory, quick) -> dict`` (use :func:`case` and :func:`suite_result`).
+Suites are discovered, so adding one is adding a file.
+"""
+
+from __future__ import annotations
+
+import importlib
+import math
+import pkgutil
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from planner.errors import RequestError
+
+REPO_ROOT = Path(__file__).resolve().parents[2]
+SHARED = REPO_ROOT.parent / "shared"
+
+
+def shared_path(*parts: str) -> Path:
+    """A path under ../shared (the read-only reference material next to the repository)."""
+    return SHARED.joinpath(*parts)
+
+
+def _suite_modules() -> dict[str, ModuleType]:
+    import planner.validation.suites as suites
+
+    found = {}
+    for info in pkgutil.iter_modules(suites.__path__):
+        module = importlib.import_module(f"planner.validation.suites.{info.name}")
+        if hasattr(module, "SUITE"):
+            found[module.SUITE] = module
+    return found
+
+
+def suite_names() -> dict[str, str]:
+    return {name: module.SUMMARY for name, module in sorted(_suite_modules().items())}
+
+
+def get_suite(name: str) -> ModuleType:
+    modules = _suite_modules()
+    if name not in modules:
+        raise RequestError(f"unknown validation suite '{name}'; suites: {', '.join(sorted(modules))}")
+    return modules[name]
+
+
+def case(name: str, value: float, unit: str, target: float, better: str, **extra: Any) -> dict:
+    """One row of a validation table. ``better`` is ``lower`` (value <= target passes) or
+    ``higher`` (value >= target passes)."""
+    if better not in ("lower", "higher"):
+        raise ValueError(f"better must be 'lower' or 'higher', got {better!r}")
+    value = float(value)
+    ok = math.isfinite(value) and (value <= target if better == "lower" else value >= target)
+    row = {"name": name, "value": value if math.isfinite(value) else None, "unit": unit,
+           "target": float(target), "better": better, "pass": bool(ok)}
+    row.update(extra)
+    return row
+
+
+def suite_result(suite: str, cases: list[dict], **extra: Any) -> dict:
+    out = {"suite": suite, "pass": bool(cases) and all(c["pass"] for c in cases), "cases": cases}
+    out.update(extra)
+    return out
+
+
+def skipped(suite: str, reason: str) -> dict:
+    """A suite whose reference data is absent: it does not pass, and says why."""
+    return {"suite": suite, "pass": False, "skipped": reason, "cases": []}

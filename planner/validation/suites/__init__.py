@@ -1,0 +1,1 @@
+"""One module per validation suite (discovered by :mod:`planner.validation`)."""

@@ -1,0 +1,61 @@
+"""Mechanics models, one per module, found by name.
+
+``get_model("cc", robot)`` builds the constant-curvature model for a robot. Each model module
+registers itself with :func:`register_model`; the registry imports them lazily so that a model
+with heavy set-up (CasADi functions) costs nothing until it is asked for.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import Any, Callable
+
+from robots.errors import ModelInputError
+
+# model name -> (module, one-line summary). Modules register their class on import.
+_MODULES: dict[str, tuple[str, str]] = {
+    "cc": ("robots.models.constant_curvature", "constant-curvature kinematics (Webster & Jones)"),
+    "ec": ("robots.models.ec", "elasticity-compensation model for compressible backbones (seed 000)"),
+}
+_CLASSES: dict[str, Callable[..., Any]] = {}
+
+
+def register_model(name: str, module: str | None = None, summary: str = "") -> Callable:
+    """Class decorator: make a model available under ``name``."""
+
+    def wrap(cls: Callable) -> Callable:
+        _CLASSES[name] = cls
+        if name not in _MODULES:
+            _MODULES[name] = (module or cls.__module__, summary or (cls.__doc__ or "").strip().split("\n")[0])
+        return cls
+
+    return wrap
+
+
+def declare_model(name: str, module: str, summary: str) -> None:
+    """Tell the registry where a model lives without importing it (for lazy loading)."""
+    _MODULES[name] = (module, summary)
+
+
+def model_names() -> list[str]:
+    return sorted(_MODULES)
+
+
+def model_summary(name: str) -> str:
+    return _MODULES[name][1]
+
+
+def get_model(name: str, robot: Any, **options: Any) -> Any:
+    """Build model ``name`` for ``robot``; clear error when the name is unknown or the model does
+    not apply to this kind of robot."""
+    if name not in _MODULES:
+        raise ModelInputError(f"unknown model '{name}'; available models: {', '.join(model_names())}")
+    if name not in _CLASSES:
+        importlib.import_module(_MODULES[name][0])
+    cls = _CLASSES[name]
+    kinds = getattr(cls, "kinds", None)
+    if kinds and robot.kind not in kinds:
+        raise ModelInputError(
+            f"model '{name}' applies to robots of kind {', '.join(kinds)}; "
+            f"robot '{robot.name}' is of kind '{robot.kind}'")
+    return cls(robot, **options)

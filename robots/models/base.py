@@ -1,0 +1,151 @@
+"""The interface every mechanics model implements, and the result types they return.
+
+A model is a forward map actuation -> shape for one robot. ``actuation`` says what the numbers
+mean: tendon tensions (N), tendon displacements (m, positive = tendon shortened) or chamber
+pressures (Pa). Planners, calibration and diagnosis only talk to this interface.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+from typing import Any, ClassVar, Sequence
+
+import numpy as np
+
+from robots.errors import ModelInputError
+
+
+@dataclass
+class Shape:
+    """Backbone state along arc length: positions, orientations and (when the model has them)
+    internal force and moment, all in the base frame."""
+
+    s: np.ndarray                      # (N,) arc length, m
+    positions: np.ndarray              # (N, 3), m
+    rotations: np.ndarray              # (N, 3, 3), columns = body axes (z = tangent)
+    forces: np.ndarray | None = None   # (N, 3), N
+    moments: np.ndarray | None = None  # (N, 3), N m
+    info: dict = field(default_factory=dict)
+
+    @property
+    def tip_position(self) -> np.ndarray:
+        return self.positions[-1]
+
+    @property
+    def tip_rotation(self) -> np.ndarray:
+        return self.rotations[-1]
+
+    @property
+    def tip_tangent(self) -> np.ndarray:
+        return self.rotations[-1][:, 2]
+
+    def position_at(self, s: float | Sequence[float]) -> np.ndarray:
+        """Positions at arbitrary arc lengths by linear interpolation along the stored stations."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        return np.stack([np.interp(s, self.s, self.positions[:, k]) for k in range(3)], axis=-1)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"s": self.s.tolist(), "positions": self.positions.tolist()}
+        if self.forces is not None:
+            out["forces"] = self.forces.tolist()
+        if self.moments is not None:
+            out["moments"] = self.moments.tolist()
+        return out
+
+
+@dataclass
+class TipTarget:
+    """A desired tip position. Axes listed in ``free_axes`` (0=x, 1=y, 2=z) are left to the model,
+    e.g. seed 001 demands (x, y) and leaves z free. ``weights`` turn the exact target into a
+    weighted least-squares objective where the robot cannot reach it exactly."""
+
+    position: np.ndarray
+    free_axes: tuple[int, ...] = ()
+    weights: np.ndarray | None = None
+
+    def __post_init__(self) -> None:
+        self.position = np.asarray(self.position, dtype=float).reshape(3)
+
+    @property
+    def constrained_axes(self) -> list[int]:
+        return [k for k in range(3) if k not in self.free_axes]
+
+    def error(self, tip: np.ndarray) -> float:
+        """Distance over the constrained axes, m."""
+        axes = self.constrained_axes
+        return float(np.linalg.norm(np.asarray(tip)[axes] - self.position[axes]))
+
+
+@dataclass
+class InverseResult:
+    """What an inverse solve returns. ``status`` is ``ok`` (target met to tolerance),
+    ``unreachable`` (closest reachable solution returned, ``tip_error`` says how far) or
+    ``failed`` (the solver gave up; ``message`` says why and what to try)."""
+
+    actuation: np.ndarray
+    shape: Shape
+    status: str
+    tip_error: float
+    iterations: int = 0
+    message: str = ""
+    stats: dict = field(default_factory=dict)
+
+
+class Model(ABC):
+    """Base class: subclasses set ``name`` and ``actuation`` and implement :meth:`forward`."""
+
+    name: ClassVar[str]
+    actuation: ClassVar[str]  # "tension" | "displacement" | "pressure"
+    unit: ClassVar[str] = ""
+
+    def __init__(self, robot: Any) -> None:
+        self.robot = robot
+
+    # -- actuators -------------------------------------------------------------------------
+    @abstractmethod
+    def actuator_names(self) -> list[str]:
+        ...
+
+    @property
+    def n_actuators(self) -> int:
+        return len(self.actuator_names())
+
+    @abstractmethod
+    def actuator_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(low, high) per actuator in the model's actuation unit."""
+
+    def check_actuation(self, u: Any, *, what: str | None = None) -> np.ndarray:
+        """Validate an actuation vector: count, finiteness, bounds. Raises ModelInputError with a
+        message naming the actuator, the value and the allowed range."""
+        what = what or self.actuation
+        u = np.asarray(u, dtype=float).reshape(-1)
+        names = self.actuator_names()
+        if u.size != len(names):
+            raise ModelInputError(
+                f"{self.robot.name}: expected {len(names)} {what} values ({', '.join(names)}), got {u.size}")
+        lo, hi = self.actuator_bounds()
+        for i, name in enumerate(names):
+            if not np.isfinite(u[i]):
+                raise ModelInputError(f"{self.robot.name}: {what} of {name} is {u[i]}, must be a finite number")
+            if u[i] < lo[i] - 1e-12 or u[i] > hi[i] + 1e-12:
+                raise ModelInputError(
+                    f"{self.robot.name}: {what} of {name} is {u[i]:.6g} {self.unit}, "
+                    f"allowed range is [{lo[i]:.6g}, {hi[i]:.6g}] {self.unit}")
+        return u
+
+    # -- maps ------------------------------------------------------------------------------
+    @abstractmethod
+    def forward(self, u: Any, **options: Any) -> Shape:
+        """Actuation -> backbone shape."""
+
+    def tip(self, u: Any, **options: Any) -> np.ndarray:
+        return self.forward(u, **options).tip_position
+
+    def inverse(self, target: TipTarget, guess: Any = None, **options: Any) -> InverseResult:
+        raise NotImplementedError(f"model '{self.name}' has no inverse")
+
+    def rest_actuation(self) -> np.ndarray:
+        """Actuation of the robot at rest (straight, tendons at preload or zero displacement)."""
+        lo, hi = self.actuator_bounds()
+        return np.clip(np.zeros(self.n_actuators), lo, hi)

@@ -1,0 +1,60 @@
+"""The crp command line as a user runs it: one JSON object on stdout, one-line errors."""
+
+import json
+import subprocess
+
+import pytest
+
+from tests.conftest import crp_command
+
+REQUIRED = {"seed000-hose", "seed001-tdcr", "seed002-sshape-i", "seed002-sshape-ii", "seed002-sshape-iii",
+            "seed003-stiff-flop", "seed004-tdqcr", "opencr-ftdcr-v4", "opencr-ftdcr-v6",
+            "sorosim-steel-rod", "sorosim-tpu-rod"}
+
+
+def crp(*args, check=True):
+    proc = subprocess.run(crp_command() + list(args), capture_output=True, text=True, timeout=300)
+    if check:
+        assert proc.returncode == 0, proc.stderr
+    return proc
+
+
+def test_robots_list_json():
+    data = json.loads(crp("robots", "list", "--json").stdout)
+    assert REQUIRED <= {r["name"] for r in data["robots"]}
+
+
+def test_robots_show_json():
+    data = json.loads(crp("robots", "show", "seed001-tdcr", "--json").stdout)
+    assert data["robot"]["name"] == "seed001-tdcr"
+    assert len(data["robot"]["tendons"]) == 4
+    assert data["derived"]["bending_stiffness_Nm2"] == pytest.approx(168e9 * 3.14159265 / 4 * 0.0005**4, rel=1e-6)
+
+
+def test_unknown_robot_is_one_line_error():
+    proc = crp("robots", "show", "nope", check=False)
+    assert proc.returncode == 2
+    assert proc.stderr.count("\n") == 1 and "unknown robot 'nope'" in proc.stderr
+    assert "Traceback" not in proc.stderr
+
+
+def test_error_json_shape():
+    proc = crp("plan", "--robot", "nope", "--json", check=False)
+    assert proc.returncode == 2
+    err = json.loads(proc.stdout)["error"]
+    assert err["code"] == "invalid_request" and "nope" in err["message"]
+
+
+def test_plan_writes_files(tmp_path):
+    data = json.loads(crp("plan", "--path", "diagonal", "--out", str(tmp_path), "--json").stdout)
+    for key in ("json", "csv", "plot"):
+        assert (tmp_path / data["files"][key].split("/")[-1]).stat().st_size > 0
+    assert data["duration_s"] == pytest.approx(20.0)
+
+
+def test_validate_list_and_suite():
+    names = {s["name"] for s in json.loads(crp("validate", "--list", "--json").stdout)["suites"]}
+    assert "ec-model" in names
+    result = json.loads(crp("validate", "ec-model", "--json").stdout)
+    assert result["suite"] == "ec-model" and result["pass"] is True
+    assert all({"name", "value", "unit", "target", "better", "pass"} <= set(c) for c in result["cases"])

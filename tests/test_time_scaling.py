@@ -1,0 +1,42 @@
+"""TOPPRA time parametrisation: limits hold on every sample, durations are honoured, infeasible
+requests say how fast the path can go."""
+
+import numpy as np
+import pytest
+
+from solvers.errors import InfeasibleError
+from solvers.time_scaling import time_parametrize
+
+S = np.linspace(0.0, 1.0, 101)
+Q = np.column_stack([0.01 * np.sin(2 * np.pi * S), 0.01 * (1 - np.cos(2 * np.pi * S))])
+V, A = np.array([0.01, 0.02]), np.array([0.05, 0.05])
+
+
+def test_time_optimal_respects_limits():
+    law = time_parametrize(S, Q, V, A, rate=200.0)
+    assert np.all(np.abs(law.qd) <= V * (1 + 1e-6))
+    assert np.all(np.abs(law.qdd) <= A * (1 + 1e-6))
+    fd = np.diff(law.q, axis=0) / np.diff(law.t)[:, None]
+    assert np.all(np.abs(fd) <= V * (1 + 1e-6))
+    # time-optimal: some limit is active somewhere
+    assert max(np.max(np.abs(law.qd) / V), np.max(np.abs(law.qdd) / A)) > 0.95
+    np.testing.assert_allclose(law.q[0], Q[0], atol=1e-12)
+    np.testing.assert_allclose(law.q[-1], Q[-1], atol=1e-9)
+
+
+def test_requested_duration_is_met_and_uniform():
+    law = time_parametrize(S, Q, V, A, duration=30.0, rate=100.0)
+    assert law.duration == pytest.approx(30.0, rel=1e-9)
+    assert len(law.t) == 3001
+    speed = np.gradient(law.s, law.t)
+    # capped path speed: flat in the middle of the motion
+    mid = speed[len(speed) // 4: 3 * len(speed) // 4]
+    assert mid.max() - mid.min() < 0.05 * mid.max()
+
+
+def test_too_short_duration_reports_fastest():
+    fastest = time_parametrize(S, Q, V, A).duration
+    with pytest.raises(InfeasibleError) as err:
+        time_parametrize(S, Q, V, A, duration=0.5 * fastest)
+    assert err.value.constraint == "duration"
+    assert err.value.closest["duration_s"] == pytest.approx(fastest, rel=1e-3)
