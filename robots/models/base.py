@@ -54,6 +54,19 @@ class Shape:
         return out
 
 
+@dataclass(frozen=True)
+class ParamSpec:
+    """A model parameter calibration or diagnosis may fit: nominal value, bounds, unit. ``size``
+    > 1 for per-section or per-tendon vectors."""
+
+    nominal: float | tuple
+    lower: float
+    upper: float
+    unit: str = ""
+    size: int = 1
+    doc: str = ""
+
+
 @dataclass
 class TipTarget:
     """A desired tip position. Axes listed in ``free_axes`` (0=x, 1=y, 2=z) are left to the model,
@@ -144,6 +157,27 @@ class Model(ABC):
 
     def inverse(self, target: TipTarget, guess: Any = None, **options: Any) -> InverseResult:
         raise NotImplementedError(f"model '{self.name}' has no inverse")
+
+    def parameters(self) -> dict[str, ParamSpec]:
+        """Parameters that :meth:`forward` accepts through ``params=`` (name -> spec); calibration
+        and diagnosis fit these without rebuilding the model. Empty when the model has none."""
+        return {}
+
+    def tip_jacobian(self, u: Any, step: float | None = None, **options: Any) -> np.ndarray:
+        """d tip / d actuation (3, n). Default: central differences; models with symbolic
+        derivatives override it."""
+        u = np.asarray(u, dtype=float)
+        lo, hi = self.actuator_bounds()
+        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+        h = step if step is not None else 1e-6 * np.maximum(span, 1e-3)
+        h = np.broadcast_to(h, u.shape)
+        J = np.zeros((3, u.size))
+        for i in range(u.size):
+            up, dn = u.copy(), u.copy()
+            up[i] = min(u[i] + h[i], hi[i])
+            dn[i] = max(u[i] - h[i], lo[i])
+            J[:, i] = (self.tip(up, **options) - self.tip(dn, **options)) / (up[i] - dn[i])
+        return J
 
     def rest_actuation(self) -> np.ndarray:
         """Actuation of the robot at rest (straight, tendons at preload or zero displacement)."""
