@@ -119,12 +119,15 @@ def _uncertainty(vec: ParameterVector, J: np.ndarray, r: np.ndarray, rel_thresho
     inv = np.where(S > tol, 1.0 / np.maximum(S, 1e-150) ** 2, 1e300)  # null space: huge variance
     cov_scaled_diag = (Vt.T ** 2) @ inv if n else np.zeros(0)
     std = np.sqrt(sigma2 * cov_scaled_diag) * vec.scale
+    # directions the data cannot see at all (relative singular value < 1e-8), whatever the noise
+    weak = S < max(tol, 1e-8 * (S.max() if S.size else 0.0))
+    in_null = np.any((np.abs(Vt[weak]) > 0.1), axis=0) if n and np.any(weak) else np.zeros(n, dtype=bool)
     stds, ident = {}, {}
     for p in vec.parameters:
         sl = vec.slices[p.name]
         s = std[sl]
         ref = np.maximum(np.abs(vec.nominal[sl]), np.where(np.isfinite(vec.scale[sl]), 0.1 * vec.scale[sl], 0.0))
-        ok = np.isfinite(s) & (s <= rel_threshold * np.maximum(ref, 1e-300))
+        ok = np.isfinite(s) & (s <= rel_threshold * np.maximum(ref, 1e-300)) & ~in_null[sl]
         stds[p.name] = float(s[0]) if p.size == 1 else s
         ident[p.name] = bool(np.all(ok))
     return stds, ident
