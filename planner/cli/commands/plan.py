@@ -37,6 +37,9 @@ def register(sub, common) -> None:
     p.add_argument("--limit", action="append", default=[], metavar="KEY=VALUE",
                    help=f"override a limit ({', '.join(LIMIT_KEYS)}); repeatable")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--remote", metavar="ENDPOINT",
+                   help="plan on a `crp serve` service reached at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of here")
+    p.add_argument("--publish", action="store_true", help="with --remote: the service also publishes the plan to executors")
     p.set_defaults(func=run)
 
 
@@ -118,9 +121,19 @@ def run(args) -> Output:
     from planner.pipeline import plan
 
     request = build_request(args)
-    traj = plan(request, progress_factory=lambda total, label: Progress(total, label))
+    if args.remote:
+        from planner.client import remote_plan
+
+        reply = remote_plan(args.remote, request.to_dict(), publish=args.publish)
+        traj = reply.trajectory
+    else:
+        traj = plan(request, progress_factory=lambda total, label: Progress(total, label))
     files = write_outputs(traj, Path(args.out))
     data = summarize(traj, files)
+    if args.remote:
+        data["remote"] = {"endpoint": args.remote, "id": reply.id, "published": reply.data.get("published"),
+                          "signed": reply.data.get("signed"), "round_trip_s": reply.round_trip_s,
+                          "service_s": reply.service_s}
     unit = "N" if traj.actuation == "tension" else "m"
     text = (f"planned {traj.robot} with model {traj.model}: {traj.duration:.2f} s, {len(traj.time)} samples\n"
             f"  actuators ({unit}): " + ", ".join(

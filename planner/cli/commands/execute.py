@@ -1,0 +1,83 @@
+"""``crp execute``: the executor daemon for the robot PC (plays signed trajectories safely)."""
+
+from __future__ import annotations
+
+import signal
+import sys
+import threading
+
+from planner.cli import Output
+from planner.service import config as zconfig
+
+
+def register(sub, common) -> None:
+    p = sub.add_parser("execute", parents=[common], help="run the executor daemon (robot PC)",
+                       description="Subscribe to crp/@v1/<robot>/trajectory, validate every trajectory against this "
+                                   "robot's own limits, play it through the adapter and log everything. Runs until "
+                                   "SIGINT/SIGTERM. See docs/service.md.")
+    p.add_argument("--robot", default="seed001-tdcr", help="robot description (built-in name or .toml path)")
+    p.add_argument("--adapter", default="sim", help="sim | serial:PORT (default sim)")
+    p.add_argument("--id", help="executor id (default: random); part of the key expressions")
+    p.add_argument("--log", default="executor.log", help="append-only log file (default ./executor.log)")
+    p.add_argument("--rate", type=float, default=500.0, help="control rate in Hz (default 500)")
+    p.add_argument("--state-every", type=int, default=1, help="publish state every N control ticks (default 1)")
+    p.add_argument("--sync-interval", type=float, default=0.1, help="log fsync interval in s (default 0.1)")
+    p.add_argument("--max-age", type=float, default=300.0, help="refuse trajectories issued longer ago, s (default 300)")
+    p.add_argument("--max-late", type=float, default=0.05,
+                   help="fault when a control tick is this late while moving, s (default 0.05)")
+    p.add_argument("--key-file", help="HMAC key that trajectories must be signed with "
+                                      "[$CRP_TRAJECTORY_KEY_FILE, $CRP_TRAJECTORY_KEY]")
+    p.add_argument("--closed-loop", action="store_true", help="correct setpoints from the measured tip (QP fast path)")
+    p.add_argument("--sim-model", default="cc", help="model the sim adapter drives (default cc)")
+    p.add_argument("--sim-effect", action="append", default=[], metavar="NAME=VALUES",
+                   help="hidden effect of the sim adapter: actuator_gain=0.8, actuator_offset=0.001, tip_load=0,-0.01,0")
+    p.add_argument("--sim-noise-tip", type=float, default=0.0, help="sim tip measurement noise, m (1 sigma)")
+    p.add_argument("--sim-fail-after", type=int, help="sim adapter stops answering after N setpoints (rehearsal)")
+    p.add_argument("--serial-timeout", type=float, default=0.05, help="serial: answer timeout in s (default 0.05)")
+    zconfig.add_arguments(p)
+    p.set_defaults(func=run)
+
+
+def run(args) -> Output:
+    from planner.errors import RequestError
+    from planner.executor.core import Executor
+    from planner.executor.node import ExecutorNode
+    from planner.security import load_key
+    from robots.adapters import AdapterFault, open_adapter
+    from robots.adapters.sim import effect_from_spec
+    from robots.description import load_robot
+
+    robot = load_robot(args.robot)
+    key = load_key(args.key_file)
+    if key is None:
+        raise RequestError("no trajectory key: set $CRP_TRAJECTORY_KEY (or $CRP_TRAJECTORY_KEY_FILE, --key-file); "
+                           "the executor only plays signed trajectories")
+    options = zconfig.from_args(args)
+    if args.adapter == "sim":
+        adapter = open_adapter("sim", robot, model=args.sim_model, effects=[effect_from_spec(s) for s in args.sim_effect],
+                               noise_tip=args.sim_noise_tip, fail_after=args.sim_fail_after)
+    else:
+        adapter = open_adapter(args.adapter, robot, timeout_s=args.serial_timeout)
+    try:
+        executor = Executor(robot, adapter, log_path=args.log, key=key, executor_id=args.id, rate_hz=args.rate,
+                            state_every=args.state_every, sync_interval_s=args.sync_interval, max_age_s=args.max_age,
+                            max_late_s=args.max_late, closed_loop=args.closed_loop)
+    except AdapterFault as exc:
+        raise RequestError(f"adapter {args.adapter}: {exc}") from None
+    node = ExecutorNode(executor, options)
+    stop = threading.Event()
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, lambda *_: stop.set())
+    node.start()
+    print(f"crp execute: ready: executor {executor.id} for {robot.name} on {args.adapter} at {args.rate:g} Hz, "
+          f"log {args.log}{' (recovered after an unclean shutdown)' if executor.recovered else ''}",
+          file=sys.stderr, flush=True)
+    try:
+        while not stop.wait(0.5):
+            pass
+    finally:
+        node.close()
+    data = {"executor": executor.id, "robot": robot.name, "mode": executor.mode, "fault": executor.fault,
+            "completed": executor.completed, "log": str(executor.log.path)}
+    return Output(data, f"executor {executor.id} stopped in mode {executor.mode}; "
+                        f"{len(executor.completed)} trajectories played; log {args.log}")

@@ -1,0 +1,207 @@
+"""Python client of the planning service and of executors (zenoh), used by ``crp plan --remote``.
+
+    with PlanClient(connect=["tcp/127.0.0.1:7447"]) as client:
+        reply = client.plan({"robot": "seed001-tdcr", "path": "circle"}, publish=True)
+        traj = reply.trajectory            # planner.trajectory.Trajectory
+
+Errors from the service arrive as :class:`~planner.errors.PlanningError` with the service's code
+(invalid_request, infeasible, timed_out, internal); no answer in time is ``timed_out`` too.
+TLS settings come from :class:`~planner.service.config.ZenohOptions` (or its environment
+variables ``CRP_TLS_CA``, ``CRP_TLS_CERT``, ``CRP_TLS_KEY``).
+"""
+
+from __future__ import annotations
+
+import json
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any, Callable
+
+from planner.errors import PlanningError, RequestError
+from planner.service import keys
+from planner.service.config import ZenohOptions, open_session
+from planner.trajectory import Trajectory
+
+
+@dataclass
+class PlanReply:
+    """A successful reply: the trajectory, its id and checksum, the signed envelope header (when
+    the service signs), timings as measured by the service and the round trip seen here."""
+
+    data: dict
+    round_trip_s: float
+
+    @property
+    def trajectory(self) -> Trajectory:
+        return Trajectory.from_dict(self.data["trajectory"])
+
+    @property
+    def id(self) -> str:
+        return self.data["id"]
+
+    @property
+    def checksum(self) -> str:
+        return self.data["checksum"]
+
+    @property
+    def envelope(self) -> dict | None:
+        """The signed envelope (as published), or None when the service does not sign."""
+        header = self.data.get("envelope")
+        return None if header is None else {**header, "trajectory": self.data["trajectory"]}
+
+    @property
+    def service_s(self) -> float:
+        return float(self.data.get("timing", {}).get("service_s", float("nan")))
+
+
+def _decode(payload) -> Any:
+    raw = payload.to_bytes() if payload is not None else b""
+    try:
+        return json.loads(raw.decode("utf-8"))
+    except (UnicodeDecodeError, ValueError):
+        return {"raw": raw[:200].decode("utf-8", "replace")}
+
+
+class PlanClient:
+    """One zenoh session; thread-safe (zenoh sessions are)."""
+
+    def __init__(self, connect: list[str] | None = None, options: ZenohOptions | None = None,
+                 timeout_s: float = 60.0) -> None:
+        self.options = options or ZenohOptions.from_env(connect=list(connect or []))
+        if connect and not self.options.connect:
+            self.options.connect = list(connect)
+        self.timeout_s = float(timeout_s)
+        self.session = open_session(self.options)
+
+    def __enter__(self) -> "PlanClient":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.session is not None:
+            self.session.close()
+            self.session = None
+
+    def query(self, robot: str, payload: bytes, *, timeout_s: float | None = None, parameters: str = "") -> tuple[bool, Any, float]:
+        """Raw query: (ok, decoded reply, round trip s). ok is None when nobody answered."""
+        selector = keys.plan_key(robot) + (f"?{parameters}" if parameters else "")
+        t0 = time.perf_counter()
+        replies = self.session.get(selector, payload=payload, timeout=timeout_s or self.timeout_s)
+        for reply in replies:
+            rtt = time.perf_counter() - t0
+            if reply.ok is not None:
+                return True, _decode(reply.ok.payload), rtt
+            return False, _decode(reply.err.payload), rtt
+        return None, None, time.perf_counter() - t0
+
+    def ping(self, robot: str, timeout_s: float = 2.0) -> dict | None:
+        ok, data, _ = self.query(robot, b"", timeout_s=timeout_s, parameters="ping")
+        return data if ok else None
+
+    def wait_for_service(self, robot: str, timeout_s: float = 30.0) -> dict:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            answer = self.ping(robot, timeout_s=min(1.0, max(0.1, deadline - time.monotonic())))
+            if answer:
+                return answer
+            time.sleep(0.05)
+        raise PlanningError(f"no planning service answered on {keys.plan_key(robot)} within {timeout_s:g} s",
+                            code="timed_out")
+
+    def plan(self, request: dict, *, publish: bool = False, time_limit_s: float | None = None,
+             timeout_s: float | None = None) -> PlanReply:
+        """Plan remotely; raises PlanningError with the service's code on an error reply."""
+        if not isinstance(request, dict) or not isinstance(request.get("robot"), str):
+            raise RequestError("request: expected a plan request object with a 'robot' name")
+        body = dict(request)
+        if publish:
+            body["publish"] = True
+        if time_limit_s is not None:
+            body["time_limit_s"] = time_limit_s
+        wait = timeout_s or ((time_limit_s or 0.0) + self.timeout_s)
+        ok, data, rtt = self.query(request["robot"], json.dumps(body, allow_nan=False).encode("utf-8"), timeout_s=wait)
+        if ok is None:
+            raise PlanningError(f"no planning service answered on {keys.plan_key(request['robot'])} within "
+                                f"{wait:g} s (is `crp serve` running and reachable via {self.options.connect}?)",
+                                code="timed_out")
+        if not ok:
+            err = data.get("error", {}) if isinstance(data, dict) else {}
+            raise PlanningError(f"service: {err.get('message', data)}", code=err.get("code", "internal"),
+                                details=err.get("details") or {})
+        return PlanReply(data, rtt)
+
+    # -- executors ---------------------------------------------------------------------------
+    def executors(self, robot: str, timeout_s: float = 2.0) -> list[str]:
+        """Ids of the executors whose liveliness tokens are alive for ``robot``."""
+        prefix = f"{keys.PREFIX}/{keys.check_chunk(robot)}/executor/"
+        found = []
+        for reply in self.session.liveliness().get(prefix + "*", timeout=timeout_s):
+            if reply.ok is not None:
+                found.append(str(reply.ok.key_expr)[len(prefix):])
+        return sorted(found)
+
+    def command(self, robot: str, executor_id: str, command: str, timeout_s: float = 5.0, **args: Any) -> dict:
+        """Send start/pause/resume/stop/e-stop/reset/status; the executor's JSON answer."""
+        payload = json.dumps({"command": command, **args}).encode()
+        for reply in self.session.get(keys.executor_cmd_key(robot, executor_id), payload=payload, timeout=timeout_s):
+            if reply.ok is not None:
+                return _decode(reply.ok.payload)
+            return _decode(reply.err.payload)
+        raise PlanningError(f"executor {executor_id} of {robot} did not answer '{command}' within {timeout_s:g} s",
+                            code="timed_out")
+
+    def publish_trajectory(self, robot: str, envelope: dict) -> None:
+        self.session.put(keys.trajectory_key(robot), json.dumps(envelope, allow_nan=False).encode("utf-8"))
+
+    def watch_state(self, robot: str, executor_id: str, callback: Callable[[dict], None]):
+        """Subscribe to an executor's state; returns the subscriber (undeclare it, or close)."""
+        return self.session.declare_subscriber(keys.executor_state_key(robot, executor_id),
+                                               lambda sample: callback(_decode(sample.payload)))
+
+
+class StateWatcher:
+    """Collects an executor's state messages; :meth:`wait_for` blocks until a predicate holds."""
+
+    def __init__(self, client: PlanClient, robot: str, executor_id: str) -> None:
+        self.messages: list[dict] = []
+        self._cond = threading.Condition()
+        self.sub = client.watch_state(robot, executor_id, self._on)
+
+    def _on(self, msg: dict) -> None:
+        with self._cond:
+            self.messages.append(msg)
+            self._cond.notify_all()
+
+    def wait_for(self, predicate: Callable[[dict], bool], timeout_s: float = 10.0) -> dict | None:
+        deadline = time.monotonic() + timeout_s
+        seen = 0
+        with self._cond:
+            while True:
+                for msg in self.messages[seen:]:
+                    if predicate(msg):
+                        return msg
+                seen = len(self.messages)
+                remaining = deadline - time.monotonic()
+                if remaining <= 0:
+                    return None
+                self._cond.wait(remaining)
+
+    @property
+    def last(self) -> dict | None:
+        with self._cond:
+            return self.messages[-1] if self.messages else None
+
+    def close(self) -> None:
+        try:
+            self.sub.undeclare()
+        except Exception:
+            pass
+
+
+def remote_plan(endpoint: str, request: dict, *, publish: bool = False, timeout_s: float = 120.0) -> PlanReply:
+    """One-shot remote plan (``crp plan --remote ENDPOINT``)."""
+    with PlanClient(connect=[endpoint], timeout_s=timeout_s) as client:
+        return client.plan(request, publish=publish)
