@@ -16,6 +16,9 @@ from robots.errors import ModelInputError
 _MODULES: dict[str, tuple[str, str]] = {
     "cc": ("robots.models.constant_curvature", "constant-curvature kinematics (Webster & Jones)"),
     "ec": ("robots.models.ec", "elasticity-compensation model for compressible backbones (seed 000)"),
+    "pcc-statics": ("robots.models.pcc_statics", "piecewise-constant-curvature statics, displacement actuation "
+                                                 "with tendon compliance, slack and gravity"),
+    "cosserat": ("robots.models.cosserat", "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"),
 }
 _CLASSES: dict[str, Callable[..., Any]] = {}
 
