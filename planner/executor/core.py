@@ -347,7 +347,9 @@ class Executor:
             self.adapter.send(self.k, sp)
             fb = self.adapter.read()
         except AdapterFault as exc:
-            self.setpoint = sp
+            self.setpoint = sp  # it may have reached the drive: hold it (one step from the last, no jump)
+            self.log.append("tick", k=self.k, mode=self.mode, tau=self.tau, sp=_clean(sp), fb=None, tip=None,
+                            late_us=round(late * 1e6, 1))
             self._enter_fault("adapter", str(exc))
             self.k += 1
             return
