@@ -242,17 +242,15 @@ class RodProblem:
         return p
 
     def guess(self, p: np.ndarray, tensions: np.ndarray) -> np.ndarray:
-        """Initial unknowns: the constant-curvature shape of the tendon moments, corrected by a few
+        """Initial unknowns: the constant-curvature shape of the tendon moments, corrected by two
         Picard passes of linear beam theory for gravity and point loads (a straight rod is a poor
         start: Newton was seen to fail from it)."""
         P, L, sc = self.P, self.L, self.scales
-        grid = np.unique(np.concatenate([np.linspace(0, L, 241), self.mesh * L]))
-        r = p[P["r"]]
-        th = p[P["theta"]]
-        EI = np.empty(grid.size)
-        for i, s in enumerate(grid):
-            EI[i] = p[P["EIx"]][self.section_of(min(s + 1e-9, L))]
-        # tendon moment in the body frame (per unit tension): r x e3 = (r_y, -r_x, 0)
+        grid = np.unique(np.concatenate([np.linspace(0, L, 49), self.mesh * L]))
+        sec = np.array([self.section_of(min(s + 1e-9, L)) for s in grid])
+        EI = p[P["EIx"]][sec]
+        r, th = p[P["r"]], p[P["theta"]]
+        # tendon moment in the body frame: sum tau r x e3 = (tau r_y, -tau r_x, 0)
         active = grid[:, None] < self.ends[None, :] - 1e-12
         phase = th[None, :] + self.twist[None, :] * grid[:, None]
         rx, ry = r * np.cos(phase), r * np.sin(phase)
@@ -260,64 +258,66 @@ class RodProblem:
                              np.zeros(grid.size)], axis=1)
         u = -m_tendon / EI[:, None]
         g = p[P["gravity"]]
-        for _ in range(4):
+        loaded = np.any(g != 0) or np.any(p[P["station_force"]] != 0) or np.any(p[P["station_moment"]] != 0) \
+            or np.any(p[P["dist_force"]] != 0) or np.any(p[P["dist_moment"]] != 0)
+        for _ in range(2 if loaded else 0):
             pos, rot = _integrate_frames(grid, u)
-            n_glob, m_glob = self._static_wrench(grid, pos, p, g)
-            m_body = np.einsum("nji,nj->ni", rot, m_glob)
-            u_new = (m_body - m_tendon) / EI[:, None]
+            n_glob, m_glob = self._static_wrench(grid, pos, p, g, sec)
+            u_new = (np.einsum("nji,nj->ni", rot, m_glob) - m_tendon) / EI[:, None]
             u_new[:, 2] = 0.0
-            u = 0.5 * u + 0.5 * u_new if _ > 0 else u_new
+            u = u_new
         pos, rot = _integrate_frames(grid, u)
-        n_glob, m_glob = self._static_wrench(grid, pos, p, g)
+        n_glob, m_glob = self._static_wrench(grid, pos, p, g, sec)
         quat = rot_to_quat_np(rot)
         yz = {"p": pos / L, "h": quat, "n": n_glob / sc.force, "m": m_glob / sc.moment, "u": u * L}
 
+        def interp(key, s):
+            return np.column_stack([np.interp(s, grid, yz[key][:, c]) for c in range(yz[key].shape[1])])
+
         def y_of_s(s_dimless):
             s = s_dimless * L
-            cols = [np.column_stack([np.interp(s, grid, yz[key][:, c]) for c in range(yz[key].shape[1])])
-                    for key in ("p", "h", "n", "m")]
-            out = np.hstack(cols)
+            out = np.hstack([interp(key, s) for key in ("p", "h", "n", "m")])
             if self.layout.displacement:
                 out = np.hstack([out, np.tile(tensions / sc.force, (s.size, 1)),
                                  np.minimum(s[:, None], self.ends[None, :]) / L])
             return out
 
         def z_of_s(s_dimless):
-            s = s_dimless * L
-            uu = np.column_stack([np.interp(s, grid, yz["u"][:, c]) for c in range(3)])
+            uu = interp("u", s_dimless * L)
             if self.layout.kirchhoff:
                 return uu
-            return np.hstack([np.tile([0.0, 0.0, 1.0], (s.size, 1)), uu])
+            return np.hstack([np.tile([0.0, 0.0, 1.0], (uu.shape[0], 1)), uu])
 
         return self.tr.guess(y_of_s, z_of_s)
 
-    def _static_wrench(self, grid, pos, p, g):
+    def _static_wrench(self, grid, pos, p, g, sec):
         """Internal force and moment (base frame) in equilibrium with the external loads on a given
         shape: n(s) = sum of loads beyond s, m(s) = their moments about p(s)."""
-        P, L = self.P, self.L
-        rhoA = np.array([p[P["rhoA"]][self.section_of(min(s + 1e-9, L))] for s in grid])
-        dist = np.array([p[P["dist_force"]][3 * self.section_of(min(s + 1e-9, L)):][:3] for s in grid])
-        f = rhoA[:, None] * g[None, :] + dist
-        points = []  # (s, force, moment)
+        P = self.P
+        dist = p[P["dist_force"]].reshape(-1, 3)[sec]
+        f = p[P["rhoA"]][sec][:, None] * g[None, :] + dist
+        seg = np.diff(grid)[:, None]
+        fm = 0.5 * (f[:-1] + f[1:]) * seg                            # force on each segment
+        mid = 0.5 * (pos[:-1] + pos[1:])
+        forces = [(fm, mid)]
         for j, s in enumerate(self.stations):
-            points.append((s, p[P["station_force"]][3 * j:3 * j + 3], p[P["station_moment"]][3 * j:3 * j + 3]))
+            forces.append((p[P["station_force"]][3 * j:3 * j + 3][None, :], None, s,
+                           p[P["station_moment"]][3 * j:3 * j + 3]))
         for j, d in enumerate(self.disks):
-            points.append((d.s, p[P["disk_mass"]][j] * g, np.zeros(3)))
+            forces.append((p[P["disk_mass"]][j] * g[None, :], None, d.s, np.zeros(3)))
+        # distributed part: cumulative sums from the tip
         n = np.zeros((grid.size, 3))
+        n[:-1] = np.cumsum(fm[::-1], axis=0)[::-1]
+        first = np.cumsum(np.cross(mid, fm)[::-1], axis=0)[::-1]    # sum of mid x f beyond s
         m = np.zeros((grid.size, 3))
-        ds = np.diff(grid)
-        # trapezoidal accumulation from the tip
-        for i in range(grid.size - 2, -1, -1):
-            fm = 0.5 * (f[i] + f[i + 1]) * ds[i]
-            n[i] = n[i + 1] + fm
-            m[i] = m[i + 1] + np.cross(pos[i + 1] - pos[i], n[i + 1]) + np.cross(0.5 * (pos[i + 1] - pos[i]), fm)
-        for s, force, moment in points:
-            idx = np.searchsorted(grid, s - 1e-12)
+        m[:-1] = first - np.cross(pos[:-1], n[:-1])
+        for entry in forces[1:]:
+            force, _, s, moment = entry
+            force = force[0]
             pj = np.array([np.interp(s, grid, pos[:, c]) for c in range(3)])
             mask = grid < s - 1e-12
             n[mask] += force
             m[mask] += moment + np.cross(pj[None, :] - pos[mask], force[None, :])
-            del idx
         return n, m
 
     def shape(self, sol: Solution) -> Shape:
@@ -360,25 +360,29 @@ class RodProblem:
 
 def _integrate_frames(grid: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Positions and frames along ``grid`` for body curvatures ``u`` (midpoint exponential map)."""
+    ds = np.diff(grid)
+    w = 0.5 * (u[:-1] + u[1:]) * ds[:, None]
+    steps = _expm_so3_batch(w)
+    halves = _expm_so3_batch(0.5 * w)
     pos = np.zeros((grid.size, 3))
     rot = np.zeros((grid.size, 3, 3))
     rot[0] = np.eye(3)
     for i in range(grid.size - 1):
-        ds = grid[i + 1] - grid[i]
-        w = 0.5 * (u[i] + u[i + 1]) * ds
-        step = _expm_so3(w)
-        half = _expm_so3(0.5 * w)
-        pos[i + 1] = pos[i] + rot[i] @ half @ np.array([0.0, 0.0, ds])
-        rot[i + 1] = rot[i] @ step
+        pos[i + 1] = pos[i] + rot[i] @ (halves[i][:, 2] * ds[i])
+        rot[i + 1] = rot[i] @ steps[i]
     return pos, rot
 
 
-def _expm_so3(w: np.ndarray) -> np.ndarray:
-    th = float(np.linalg.norm(w))
-    K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
-    if th < 1e-12:
-        return np.eye(3) + K
-    return np.eye(3) + math.sin(th) / th * K + (1 - math.cos(th)) / th**2 * K @ K
+def _expm_so3_batch(w: np.ndarray) -> np.ndarray:
+    """Rodrigues' formula for a batch of rotation vectors (N, 3) -> (N, 3, 3)."""
+    th = np.linalg.norm(w, axis=1)
+    K = np.zeros((w.shape[0], 3, 3))
+    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
+    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
+    small = th < 1e-8
+    a = np.where(small, 1.0, np.sin(th) / np.where(small, 1.0, th))
+    b = np.where(small, 0.5, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
+    return np.eye(3)[None] + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 @register_model("cosserat", summary="Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)")
@@ -698,7 +702,9 @@ class CosseratModel(Model):
             tip = L * prob.E @ w
             err = float(np.linalg.norm((target.position - tip)[axes] * weights[axes]))
             step = float(np.max(np.abs(du) / span))
-            if err <= tol and step < 1e-7 and float(np.max(np.abs(G_new))) <= 1e-9:
+            # the step is quadratically accurate: once the tip is met and the last step was small,
+            # a further step would change the effort by O(step^2) only
+            if err <= tol and step < 1e-3 and float(np.max(np.abs(G_new))) <= 1e-9:
                 break
             if step < 1e-12 and float(np.max(np.abs(G_new))) <= 1e-9:
                 break
