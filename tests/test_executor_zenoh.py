@@ -39,14 +39,18 @@ class Rig:
         self.id = executor_id
         self.extra = extra or []
         self.adapter = adapter
-        self.client = PlanClient(connect=[self.endpoint], timeout_s=10)
+        self.client = None
         self.proc = None
         self.start()
 
     def start(self):
+        """(Re)start the executor, then connect a fresh client session to it."""
+        if self.client is not None:
+            self.client.close()
         self.proc = start_executor([], listen=[self.endpoint], log=self.log, executor_id=self.id, key_hex=KEY_HEX,
                                    adapter=self.adapter, extra=["--state-every", "25", *self.extra])
         assert self.proc.wait_stderr("ready:", 60), self.proc.stderr()
+        self.client = PlanClient(connect=[self.endpoint], timeout_s=10)
         self.watch = StateWatcher(self.client, ROBOT, self.id)
         assert self.watch.wait_for(lambda m: True, 20), "no state message from the executor"
 

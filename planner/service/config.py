@@ -18,11 +18,12 @@ from typing import Mapping
 from planner.errors import RequestError
 
 MODES = ("peer", "router", "client")
+AUTO = "auto"  # client when only connecting (peers behind a router are not routed to each other), else peer
 
 
 @dataclass
 class ZenohOptions:
-    mode: str = "peer"
+    mode: str = AUTO
     listen: list[str] = field(default_factory=list)
     connect: list[str] = field(default_factory=list)
     multicast: bool = False
@@ -44,6 +45,8 @@ class ZenohOptions:
         return opts
 
     def check(self) -> "ZenohOptions":
+        if self.mode == AUTO:
+            self.mode = "client" if self.connect and not self.listen else "peer"
         if self.mode not in MODES:
             raise RequestError(f"--mode: got {self.mode!r}, allowed: {', '.join(MODES)}")
         for endpoint in self.listen + self.connect:
@@ -104,14 +107,15 @@ class ZenohOptions:
                 "tls": bool(self.tls_ca or self.tls_cert), "mtls": self.mtls}
 
 
-def add_arguments(parser, *, default_mode: str = "peer") -> None:
+def add_arguments(parser, *, default_mode: str = AUTO) -> None:
     """The zenoh flags of `crp serve` / `crp execute`."""
     g = parser.add_argument_group("zenoh")
     g.add_argument("--listen", action="append", default=[], metavar="ENDPOINT",
                    help="listen on ENDPOINT (tcp/127.0.0.1:7447, tls/localhost:7447); repeatable")
     g.add_argument("--connect", action="append", default=[], metavar="ENDPOINT",
                    help="connect to ENDPOINT (a router or peer); repeatable")
-    g.add_argument("--mode", choices=MODES, default=default_mode, help=f"zenoh mode (default {default_mode})")
+    g.add_argument("--mode", choices=MODES + (AUTO,), default=default_mode,
+                   help="zenoh mode (default auto: client when only --connect is given, else peer)")
     g.add_argument("--no-multicast", action="store_true", help="disable multicast scouting (the default)")
     g.add_argument("--multicast", action="store_true", help="enable multicast scouting")
     g.add_argument("--tls-ca", help="CA certificate (PEM) that signed the peers' certificates [$CRP_TLS_CA]")

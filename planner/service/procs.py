@@ -85,7 +85,7 @@ class Proc:
 
 
 def start_service(endpoints: list[str], *, connect: list[str] | None = None, robots=("seed001-tdcr",), workers: int = 1,
-                  key_hex: str | None = None, extra: list[str] | None = None, mode: str = "peer") -> Proc:
+                  key_hex: str | None = None, extra: list[str] | None = None, mode: str = "auto") -> Proc:
     args = crp_command() + ["serve", "--robot", *robots, "--workers", str(workers), "--mode", mode, "--no-multicast"]
     for e in endpoints:
         args += ["--listen", e]
