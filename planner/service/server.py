@@ -39,9 +39,15 @@ def _reject_constant(name: str):
     raise ValueError(f"{name} is not allowed in a request (numbers must be finite)")
 
 
+def one_line(message: str, limit: int = 2000) -> str:
+    """Error messages are one line whatever the request echoed into them (control characters escaped)."""
+    text = "".join(ch if ch.isprintable() else ch.encode("unicode_escape").decode("ascii") for ch in str(message))
+    return text if len(text) <= limit else text[:limit] + "..."
+
+
 def error_payload(code: str, message: str, details: dict | None = None) -> bytes:
     return json.dumps({"format": REPLY_FORMAT, "ok": False,
-                       "error": {"code": code, "message": message, "details": details or {}}},
+                       "error": {"code": code, "message": one_line(message), "details": details or {}}},
                       allow_nan=False, default=str).encode("utf-8")
 
 

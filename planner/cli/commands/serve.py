@@ -15,6 +15,7 @@ def register(sub, common) -> None:
                                    "crp/@v1/<robot>/trajectory. Runs until SIGINT/SIGTERM. See docs/service.md.")
     p.add_argument("--robot", nargs="+", action="extend", default=None, metavar="NAME",
                    help="robots to serve (built-in names or .toml paths); default seed001-tdcr")
+    p.add_argument("--id", help="service id (default: random); named in replies and in its liveliness token")
     p.add_argument("--workers", type=int, default=1, help="planning worker processes (default 1)")
     p.add_argument("--time-limit", type=float, default=30.0, help="default per-request time limit in s (default 30)")
     p.add_argument("--max-time-limit", type=float, default=300.0, help="largest time_limit_s a request may ask for")
@@ -38,6 +39,8 @@ def run(args) -> Output:
     cfg = ServiceConfig(robots=args.robot or ["seed001-tdcr"], workers=args.workers, time_limit_s=args.time_limit,
                         max_time_limit_s=max(args.max_time_limit, args.time_limit), max_payload_bytes=args.max_payload,
                         key=load_key(args.key_file), zenoh=options)
+    if args.id:
+        cfg.service_id = args.id
     service = PlanService(cfg)
     stop = threading.Event()
     for sig in (signal.SIGINT, signal.SIGTERM):
