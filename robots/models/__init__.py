@@ -16,9 +16,11 @@ from robots.errors import ModelInputError
 _MODULES: dict[str, tuple[str, str]] = {
     "cc": ("robots.models.constant_curvature", "constant-curvature kinematics (Webster & Jones)"),
     "ec": ("robots.models.ec", "elasticity-compensation model for compressible backbones (seed 000)"),
+    "pneumatic": ("robots.models.pneumatic", "pneumatic soft segment: chamber laws + discrete VC backbone with loads (seed 003)"),
     "pcc-statics": ("robots.models.pcc_statics", "piecewise-constant-curvature statics, displacement actuation "
                                                  "with tendon compliance, slack and gravity"),
     "cosserat": ("robots.models.cosserat", "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"),
+    "prbm": ("robots.models.prbm", "n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)"),
 }
 _CLASSES: dict[str, Callable[..., Any]] = {}
 

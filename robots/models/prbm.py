@@ -1,0 +1,665 @@
+"""Pseudo-rigid-body model (PRBM) of tendon-driven rods: the n-link model of Rao et al. 2021
+(sections 3.2.2 and 5.2.3), and the serial-chain statics engine the seed 002 and seed 004 models
+share.
+
+Each subsegment between two spacer disks is replaced by rigid links joined by spring joints. The
+default ``3r`` pattern is Su's 3R model with the characteristic parameters of Rao's Table 1
+(Chen et al. 2011): link lengths c = (0.125, 0.35, 0.388, 0.136) of the subsegment length l and
+bending springs k_q = K_Theta,q EI / l with K_Theta = (3.25, 2.84, 2.95). ``1r`` is the per-disk
+spring form: one joint at mid-subsegment with k = EI / l. Every joint turns about three axes
+(bending x, bending y, torsion z; Cardan order x-y-z), so transverse loads and twist need no
+bending-plane assumption; torsion is GJ / l shared by the joints of a subsegment in series.
+
+Tendons are *partially constrained* (Rao's PC): straight between the holes of consecutive disks,
+frictionless, one tension per tendon. Statics is the stationarity of the potential
+``1/2 sum k q^2 + sum_k tau_k L_k(q) - sum F . p(q)`` plus the virtual work of external moments,
+solved by damped Newton on the exact Jacobian. The residual and Jacobian of a serial chain of
+revolute coordinates are assembled with suffix sums over the bodies in vectorised numpy
+(:class:`SerialChain`); a CasADi SX Hessian of the same potential has ~2.6 million instructions
+for 20 subsegments, ten times slower than this assembly.
+
+Unlike Rao's eq. (58) the tendon pull on a disk keeps its component normal to the disk (constant
+tension through a frictionless point hole); Rao notes both forms give the same shape without tip
+loads.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+import casadi as ca
+import numpy as np
+
+from robots.errors import ModelInputError
+from robots.models import register_model
+from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
+from robots.models.loads import Loads
+from solvers.errors import SolverError
+from solvers.small_qp import bounded_least_squares, equality_bounded_qp
+
+# pattern name -> (link length factors c_0..c_q, joint stiffness factors K_Theta_1..K_Theta_q)
+PATTERNS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
+    "3r": ((0.125, 0.35, 0.388, 0.136), (3.25, 2.84, 2.95)),   # Rao et al. 2021, Table 1
+    "1r": ((0.5, 0.5), (1.0,)),                                 # one spring per subsegment
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# serial-chain statics engine
+# ---------------------------------------------------------------------------------------------
+
+def _basis_rotation(axis: int, a):
+    """Rotation about base axis ``axis`` (0, 1, 2) by ``a`` as a CasADi 3x3."""
+    c, s = ca.cos(a), ca.sin(a)
+    if axis == 0:
+        return ca.vertcat(ca.horzcat(1, 0, 0), ca.horzcat(0, c, -s), ca.horzcat(0, s, c))
+    if axis == 1:
+        return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
+    return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
+
+
+def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Cross product along the last axis with broadcasting (np.cross is slow on small arrays)."""
+    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
+                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
+                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
+
+
+def _suffix_sum(x: np.ndarray) -> np.ndarray:
+    """out[b] = sum of x[c] for c >= b (the loads distal to body b)."""
+    return np.flip(np.cumsum(np.flip(x, 0), 0), 0)
+
+
+@dataclass
+class Kinematics:
+    R: np.ndarray        # (B+1, 3, 3) body rotations, body 0 = base
+    o: np.ndarray        # (B+1, 3) body origins (joint points)
+    Z: np.ndarray        # (n, 3) world axis of each coordinate
+    O: np.ndarray        # (n, 3) world point on each coordinate's axis
+    P: np.ndarray        # (n_points, 3) world positions of the attached points
+
+
+@dataclass
+class ChainLoads:
+    """Everything that acts on the chain for one evaluation.
+
+    ``point_forces``: constant world forces on the attached points (gravity, external loads);
+    ``body_moments``: constant world moments per body; ``elements``: (ia, ib) point pairs joined
+    by a straight two-point element (a tendon segment or an axial spring) whose tension
+    ``element_tension(lengths, directions, points) -> (T, dT/dlength)`` pulls b towards a."""
+
+    point_forces: np.ndarray
+    body_moments: np.ndarray
+    elements: tuple[np.ndarray, np.ndarray] | None = None
+    element_tension: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+
+
+@dataclass
+class ChainState:
+    r: np.ndarray
+    J: np.ndarray | None
+    kin: Kinematics
+    grad_length: np.ndarray | None   # (E, n): d(element length)/dq
+    lengths: np.ndarray | None
+    tension: np.ndarray | None
+
+
+class SerialChain:
+    """Statics of rigid bodies 0 (base, fixed) .. B in series, body b joined to body b-1 at the
+    point ``offsets[b-1]`` (in body b-1's frame) by revolute coordinates about the listed base axes,
+    applied in order (a universal joint is (0, 1), a ball joint (0, 1, 2)). Points are attached to
+    bodies at local coordinates.
+
+    :meth:`evaluate` returns the residual r(q) = K q - Q(q) (Q: generalised forces of the loads)
+    and its exact Jacobian, using the serial-chain identities d p / d q_k = z_k x (p - o_k) and,
+    for constant forces, d^2 V / dq_i dq_k = tr(S_m) z_i.z_k - z_i.S_m z_k (m the distal of i, k;
+    S_m = sum over the points distal to m of (p - o_m) F^T), plus the Gauss-Newton-exact terms of
+    the two-point elements."""
+
+    def __init__(self, offsets: np.ndarray, axes: list[tuple[int, ...]], point_body: np.ndarray,
+                 point_local: np.ndarray) -> None:
+        self.offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
+        self.B = self.offsets.shape[0]
+        if len(axes) != self.B:
+            raise ValueError("one axis tuple per body")
+        self.axes = [tuple(a) for a in axes]
+        self.coord_body = np.array([b + 1 for b, ax in enumerate(self.axes) for _ in ax], dtype=int)
+        self.coord_axis = np.array([a for ax in self.axes for a in ax], dtype=int)
+        self.n = int(self.coord_body.size)
+        self.point_body = np.asarray(point_body, dtype=int)
+        self.point_local = np.asarray(point_local, dtype=float).reshape(-1, 3)
+        idx = np.arange(self.n)
+        self._max_index = np.maximum.outer(idx, idx)
+        self._upper = np.triu(np.ones((self.n, self.n), dtype=bool))
+        self._lower_strict = ~self._upper
+        self._kin_fun = self._build_kinematics()
+
+    def _build_kinematics(self) -> ca.Function:
+        q = ca.SX.sym("q", self.n)
+        R = ca.SX.eye(3)
+        o = ca.SX.zeros(3)
+        Rs, os_, Zs, Os = [R], [o], [], []
+        k = 0
+        for b in range(self.B):
+            o = o + ca.mtimes(R, ca.DM(self.offsets[b]))
+            for axis in self.axes[b]:
+                Zs.append(R[:, axis])
+                Os.append(o)
+                R = ca.mtimes(R, _basis_rotation(axis, q[k]))
+                k += 1
+            Rs.append(R)
+            os_.append(o)
+        flatR = ca.vertcat(*[ca.reshape(Rk.T, 9, 1) for Rk in Rs])  # row-major entries
+        out = ca.vertcat(flatR, *os_, *Zs, *Os)
+        return ca.Function("chain_kinematics", [q], [out])
+
+    def kinematics(self, q: np.ndarray) -> Kinematics:
+        out = np.asarray(self._kin_fun(q)).reshape(-1)
+        nb = self.B + 1
+        i = 0
+        R = out[i:i + 9 * nb].reshape(nb, 3, 3); i += 9 * nb
+        o = out[i:i + 3 * nb].reshape(nb, 3); i += 3 * nb
+        Z = out[i:i + 3 * self.n].reshape(self.n, 3); i += 3 * self.n
+        O = out[i:i + 3 * self.n].reshape(self.n, 3)
+        P = o[self.point_body] + np.einsum("pij,pj->pi", R[self.point_body], self.point_local)
+        return Kinematics(R, o, Z, O, P)
+
+    def point_jacobian(self, kin: Kinematics, point: int) -> np.ndarray:
+        """d p / d q (3, n) of attached point ``point``."""
+        mask = self.coord_body <= self.point_body[point]
+        return (_cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T
+
+    def body_angular_jacobian(self, body: int) -> Callable[[Kinematics], np.ndarray]:
+        mask = self.coord_body <= body
+        return lambda kin: (kin.Z * mask[:, None]).T
+
+    def evaluate(self, q: np.ndarray, stiffness: np.ndarray, loads: ChainLoads, jacobian: bool = True,
+                 kin: Kinematics | None = None) -> ChainState:
+        kin = kin or self.kinematics(q)
+        P, Z, O = kin.P, kin.Z, kin.O
+        F = np.array(loads.point_forces, dtype=float, copy=True)
+        g = ell = T = D = dTdl = None
+        if loads.elements is not None and len(loads.elements[0]):
+            ia, ib = loads.elements
+            d = P[ib] - P[ia]
+            ell = np.sqrt(np.einsum("ex,ex->e", d, d))
+            u = d / ell[:, None]
+            T, dTdl = loads.element_tension(ell, u, P)
+            np.add.at(F, ib, -T[:, None] * u)
+            np.add.at(F, ia, T[:, None] * u)
+        nb = self.B + 1
+        bodies = self.point_body
+        Fb = np.zeros((nb, 3))
+        np.add.at(Fb, bodies, F)
+        Mb = np.array(loads.body_moments, dtype=float, copy=True)
+        np.add.at(Mb, bodies, _cross(P, F))
+        Fd, Md = _suffix_sum(Fb), _suffix_sum(Mb)
+        cb = self.coord_body
+        Fi = Fd[cb]
+        Q = np.einsum("ix,ix->i", Z, Md[cb] - _cross(O, Fi))
+        r = stiffness * q - Q
+        if not jacobian:
+            return ChainState(r, None, kin, None, ell, T)
+        if loads.elements is not None and ell is not None:
+            ia, ib = loads.elements
+            mb = cb[None, :] <= bodies[ib][:, None]
+            ma = cb[None, :] <= bodies[ia][:, None]
+            D = (_cross(Z[None], P[ib][:, None, :] - O[None]) * mb[..., None]
+                 - _cross(Z[None], P[ia][:, None, :] - O[None]) * ma[..., None])
+            g = np.einsum("enx,ex->en", D, u)
+        Ab = np.zeros((nb, 3, 3))
+        np.add.at(Ab, bodies, P[:, :, None] * F[:, None, :])
+        Ad = _suffix_sum(Ab)
+        S = Ad[cb] - O[:, :, None] * Fi[:, None, :]          # sum over distal points of (p - o) F^T
+        trS = np.einsum("iaa->i", S)
+        V = np.einsum("kab,kb->ka", S, Z)
+        U = Z @ V.T                                            # U[i, k] = z_i . S_k z_k
+        G = Z @ Z.T
+        H = trS[self._max_index] * G - np.where(self._upper, U, U.T)
+        Me = _suffix_sum(np.asarray(loads.body_moments, dtype=float))[cb]
+        if np.any(Me):
+            C = _cross(Me, Z) @ Z.T                            # C[i, k] = (M_i x z_i) . z_k
+            H += np.where(self._lower_strict, C, 0.0)
+        if D is not None:
+            w = T / ell
+            D2 = D.transpose(1, 0, 2).reshape(self.n, -1)
+            H += (D2 * np.repeat(w, 3)[None, :]) @ D2.T
+            H += (g.T * (dTdl - w)) @ g
+        J = H
+        J[np.diag_indices(self.n)] += stiffness
+        return ChainState(r, J, kin, g, ell, T)
+
+
+@dataclass
+class NewtonOutcome:
+    q: np.ndarray
+    state: ChainState
+    converged: bool
+    iterations: int
+    residual: float
+    message: str = ""
+
+
+def damped_newton(fun: Callable[[np.ndarray, bool], ChainState], q0: np.ndarray, tol: float,
+                  max_iter: int = 60, max_step: float = 0.5) -> NewtonOutcome:
+    """Newton on r(q) = 0 with the exact Jacobian, steps capped at ``max_step`` rad per
+    coordinate and backtracking on the max-norm of r (trial points without the Jacobian).
+    ``fun(q, jacobian)`` evaluates the chain. The returned state carries the Jacobian at the
+    solution (for sensitivities)."""
+    q = np.array(q0, dtype=float)
+    st = fun(q, True)
+    norm = float(np.max(np.abs(st.r))) if st.r.size else 0.0
+    for it in range(max_iter + 1):
+        if not np.isfinite(norm):
+            return NewtonOutcome(q, st, False, it, norm, "residual is not finite")
+        if norm <= tol:
+            return NewtonOutcome(q, st, True, it, norm)
+        if it == max_iter:
+            break
+        try:
+            step = np.linalg.solve(st.J, -st.r)
+        except np.linalg.LinAlgError:
+            return NewtonOutcome(q, st, False, it, norm, "singular Jacobian")
+        big = float(np.max(np.abs(step)))
+        if big > max_step:
+            step *= max_step / big
+        alpha = 1.0
+        while True:
+            q_try = q + alpha * step
+            r_try = fun(q_try, False).r
+            norm_try = float(np.max(np.abs(r_try)))
+            if np.isfinite(norm_try) and (norm_try < (1.0 - 1e-4 * alpha) * norm or norm_try <= tol):
+                break
+            alpha *= 0.5
+            if alpha < 1e-6:
+                return NewtonOutcome(q, st, False, it, norm, "line search failed")
+        q, norm = q_try, norm_try
+        st = fun(q, True)
+    return NewtonOutcome(q, st, False, max_iter, norm, f"no convergence in {max_iter} iterations")
+
+
+# ---------------------------------------------------------------------------------------------
+# tension-space inverse shared by the PRB-type models
+# ---------------------------------------------------------------------------------------------
+
+def tension_inverse(model: Any, target: TipTarget, guess=None, tol: float = 1e-9, max_iter: int = 60,
+                    effort_weight: float = 1e-6, **solve_options: Any) -> InverseResult:
+    """Tip target -> tensions minimising sum(((u - u_min)/span)^2) within the tension bounds.
+
+    Reduced-space SQP as in the Cosserat model: each step solves the forward statics (warm),
+    takes d tip / d u from the implicit-function theorem and solves a small equality-and-bound
+    QP; when no step meets the target within the bounds it moves to the closest reachable tip
+    (status ``unreachable``). ``model`` provides ``_solve(u, **options) -> (state, tip, dtip_du)``."""
+    lo, hi = model.actuator_bounds()
+    if not np.all(np.isfinite(hi)):
+        raise ModelInputError(f"{model.robot.name}: inverse statics needs finite tension maxima")
+    u = np.clip(np.asarray(guess, dtype=float) if guess is not None else model.rest_actuation(), lo, hi)
+    axes = target.constrained_axes
+    w = np.ones(3) if target.weights is None else np.asarray(target.weights, dtype=float)
+    span = np.maximum(hi - lo, 1e-12)
+    L = model.reference_length
+    t0 = time.perf_counter()
+    last_err, stalled, it = np.inf, 0, 0
+    for it in range(1, max_iter + 1):
+        _, tip, dtip = model._solve(u, **solve_options)
+        err_vec = (target.position - tip)[axes] * w[axes] / L
+        err = float(np.linalg.norm(err_vec)) * L
+        A = dtip[axes] * w[axes, None] / L
+        trust = 0.25 * span
+        step_lo, step_hi = np.maximum(lo - u, -trust), np.minimum(hi - u, trust)
+        du, feasible = equality_bounded_qp(1.0 / span**2, lo - u, A, err_vec, step_lo, step_hi)
+        if not feasible:
+            mu = math.sqrt(effort_weight)
+            du = bounded_least_squares(np.vstack([A, mu * np.diag(1.0 / span)]),
+                                       np.concatenate([err_vec, -mu * (u - lo) / span]), step_lo, step_hi)
+        du = np.clip(u + du, lo, hi) - u
+        step = float(np.max(np.abs(du) / span)) if du.size else 0.0
+        if err <= tol and step < 1e-3:
+            break
+        u = u + du
+        if step < 1e-13:
+            break
+        stalled = stalled + 1 if err > 0.999 * last_err else 0
+        last_err = min(last_err, err)
+        if stalled > 8:
+            break
+    shape = model.forward(u, **solve_options)
+    err = target.error(shape.tip_position)
+    status = "ok" if err <= 10 * tol else "unreachable"
+    msg = "" if status == "ok" else (
+        f"closest reachable tip is {err * 1e3:.3g} mm from the target within tension limits "
+        f"[{lo.min():.3g}, {hi.max():.3g}] N")
+    return InverseResult(u, shape, status, err, it, msg,
+                         {"seconds": time.perf_counter() - t0, "active_lower": (u <= lo + 1e-12).tolist()})
+
+
+# ---------------------------------------------------------------------------------------------
+# the n-link PRB model of a tendon-driven rod
+# ---------------------------------------------------------------------------------------------
+
+@dataclass
+class _Layout:
+    disks: np.ndarray               # arc lengths of the disks (subsegment ends)
+    disk_mass: np.ndarray
+    sub_len: np.ndarray             # subsegment lengths
+    sub_section: np.ndarray         # section index of each subsegment
+    station_s: np.ndarray           # arc length of every station (base, joints, disks)
+    station_point: np.ndarray       # attached-point index of each station
+    station_body: np.ndarray
+    disk_station: np.ndarray        # station index of each disk
+    link_stations: list = field(default_factory=list)   # (station a, station b, body) per rigid link
+
+
+@register_model("prbm", summary="n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)")
+class PRBModel(Model):
+    """n-link pseudo-rigid-body model of a tendon-driven rod, tension actuation.
+
+    ``disks_per_section`` places that many equally spaced disks in every section (the variable of
+    Rao's Figs. 10-11); by default the robot's own disks (plus a disk where each tendon ends)
+    are used. ``pattern`` is ``3r`` (Table 1 of Rao et al.) or ``1r``. ``gravity=False``
+    ignores the description's gravity."""
+
+    name = "prbm"
+    actuation = "tension"
+    unit = "N"
+    kinds = ("tendon-rod",)
+
+    def __init__(self, robot, disks_per_section: int | None = None, pattern: str = "3r",
+                 gravity: bool = True) -> None:
+        super().__init__(robot)
+        if pattern not in PATTERNS:
+            raise ModelInputError(f"PRB pattern '{pattern}' unknown; allowed: {', '.join(PATTERNS)}")
+        if disks_per_section is not None and (int(disks_per_section) != disks_per_section or disks_per_section < 1):
+            raise ModelInputError(f"disks_per_section is {disks_per_section}, must be an integer >= 1")
+        self.pattern = pattern
+        self.use_gravity = gravity
+        self.c, self.ktheta = (np.array(v) for v in PATTERNS[pattern])
+        self.layout = self._make_layout(disks_per_section)
+        self._build_chain()
+        self._last_q: np.ndarray | None = None
+
+    # -- geometry ------------------------------------------------------------------------------
+    @property
+    def reference_length(self) -> float:
+        return self.robot.length
+
+    def _make_layout(self, per_section: int | None) -> _Layout:
+        robot = self.robot
+        bounds = robot.section_bounds()
+        if per_section is None and not robot.disks:
+            per_section = 10
+        if per_section is not None:
+            disks = np.concatenate([np.linspace(a, b, per_section + 1)[1:] for a, b in bounds])
+            total = sum(d.mass for d in robot.disks)
+            mass = np.full(disks.size, total / disks.size)
+        else:
+            s = {round(d.s, 12): d.mass for d in robot.disks if d.s > 1e-12}
+            for end in robot.section_ends:
+                s.setdefault(round(end, 12), 0.0)
+            disks = np.array(sorted(s))
+            mass = np.array([s[k] for k in sorted(s)])
+        edges = np.concatenate([[0.0], disks])
+        sub_len = np.diff(edges)
+        if np.any(sub_len <= 1e-9):
+            raise ModelInputError(f"{robot.name}: two disks at the same arc length; disks must be distinct")
+        sub_section = np.array([next(k for k, (a, b) in enumerate(bounds) if mid <= b + 1e-12)
+                                for mid in edges[:-1] + 0.5 * sub_len])
+        return _Layout(disks, mass, sub_len, sub_section, np.zeros(0), np.zeros(0, int), np.zeros(0, int),
+                       np.zeros(0, int))
+
+    def _build_chain(self) -> None:
+        lay = self.layout
+        c = self.c
+        nj = self.ktheta.size
+        offsets, axes = [], []
+        point_body, point_local = [], []
+        station_s, station_point, station_body = [], [], []
+
+        def add_point(body: int, local) -> int:
+            point_body.append(body)
+            point_local.append(np.asarray(local, dtype=float))
+            return len(point_body) - 1
+
+        def add_station(s: float, body: int, local) -> int:
+            station_s.append(s)
+            station_point.append(add_point(body, local))
+            station_body.append(body)
+            return len(station_s) - 1
+
+        add_station(0.0, 0, (0.0, 0.0, 0.0))
+        body, tail = 0, 0.0          # current body and the arc length from its origin to the disk
+        s0 = 0.0
+        disk_station = []
+        links = []
+        for j, ell in enumerate(lay.sub_len):
+            pos = c[0] * ell + tail   # from the current body's origin to the first joint
+            s_joint = s0
+            for q in range(nj):
+                s_joint += c[q] * ell
+                offsets.append((0.0, 0.0, pos))
+                axes.append((0, 1, 2))
+                body += 1
+                links.append((len(station_s) - 1, len(station_s), body - 1))
+                add_station(s_joint, body, (0.0, 0.0, 0.0))
+                pos = c[q + 1] * ell
+            links.append((len(station_s) - 1, len(station_s), body))
+            disk_station.append(add_station(s0 + ell, body, (0.0, 0.0, c[-1] * ell)))
+            tail = c[-1] * ell
+            s0 += ell
+        lay.station_s = np.array(station_s)
+        lay.station_point = np.array(station_point)
+        lay.station_body = np.array(station_body)
+        lay.disk_station = np.array(disk_station)
+        lay.link_stations = links
+        # tendon holes: at the base and at every disk the tendon reaches
+        robot = self.robot
+        self.hole_points: list[list[int]] = []
+        for t in robot.tendons:
+            pts = [add_point(0, (*t.routing(0.0), 0.0))]
+            for d, st in enumerate(lay.disk_station):
+                if lay.disks[d] > t.end + 1e-9:
+                    break
+                b = lay.station_body[st]
+                pts.append(add_point(b, (*t.routing(lay.disks[d]), c[-1] * lay.sub_len[d])))
+            self.hole_points.append(pts)
+        ia = np.array([p for pts in self.hole_points for p in pts[:-1]], dtype=int)
+        ib = np.array([p for pts in self.hole_points for p in pts[1:]], dtype=int)
+        self.element_tendon = np.array([k for k, pts in enumerate(self.hole_points) for _ in pts[:-1]], dtype=int)
+        self.elements = (ia, ib)
+        self.chain = SerialChain(np.array(offsets), axes, np.array(point_body), np.array(point_local))
+        # stiffness per coordinate before parameter scaling
+        bb = robot.backbone
+        sub_of_coord = np.repeat(np.arange(lay.sub_len.size), 3 * nj)
+        kind = np.tile(np.array([0, 0, 1] * nj), lay.sub_len.size)
+        kq = np.tile(np.repeat(self.ktheta, 3), lay.sub_len.size)
+        ell = lay.sub_len[sub_of_coord]
+        self._k_bend = np.where(kind == 0, kq * bb.bending_stiffness / ell, 0.0)
+        self._k_twist = np.where(kind == 1, nj * bb.torsional_stiffness / ell, 0.0)
+        self._coord_section = lay.sub_section[sub_of_coord]
+        self._gain = np.zeros((ia.size, robot.n_tendons))
+        self._gain[np.arange(ia.size), self.element_tendon] = 1.0
+        q0 = np.zeros(self.chain.n)
+        kin0 = self.chain.kinematics(q0)
+        self._rest_lengths = self.tendon_lengths(kin0)
+
+    # -- parameters ----------------------------------------------------------------------------
+    def actuator_names(self) -> list[str]:
+        return self.robot.tendon_names()
+
+    def actuator_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.robot.tension_bounds()
+
+    def rest_actuation(self) -> np.ndarray:
+        return self.actuator_bounds()[0].copy()
+
+    def parameters(self) -> dict[str, ParamSpec]:
+        return {
+            "bending_scale": ParamSpec(1.0, 0.05, 20.0, "", self.robot.n_sections, "multiplies EI and GJ of each section"),
+            "gravity_scale": ParamSpec(1.0, 0.0, 5.0, "", 1, "scales rod and disk weight"),
+        }
+
+    def _param_values(self, params: dict | None) -> tuple[np.ndarray, float]:
+        params = dict(params or {})
+        unknown = set(params) - set(self.parameters())
+        if unknown:
+            raise ModelInputError(f"prbm: unknown parameter '{sorted(unknown)[0]}'; allowed: {', '.join(self.parameters())}")
+        scale = np.broadcast_to(np.asarray(params.get("bending_scale", 1.0), dtype=float), (self.robot.n_sections,))
+        if np.any(scale <= 0):
+            raise ModelInputError(f"prbm: bending_scale must be > 0, got {scale.tolist()}")
+        return scale, float(params.get("gravity_scale", 1.0))
+
+    def stiffness(self, params: dict | None = None) -> np.ndarray:
+        scale, _ = self._param_values(params)
+        return (self._k_bend + self._k_twist) * scale[self._coord_section]
+
+    # -- loads -----------------------------------------------------------------------------------
+    def _chain_loads(self, u: np.ndarray, loads: Loads | None, gravity, gscale: float) -> ChainLoads:
+        lay = self.layout
+        chain = self.chain
+        n_pts = chain.point_body.size
+        F = np.zeros((n_pts, 3))
+        M = np.zeros((chain.B + 1, 3))
+        g = self._gravity(gravity) * gscale
+        if np.any(g):
+            mu = self.robot.backbone.mass_per_length
+            for a, b, _ in lay.link_stations:
+                w = 0.5 * mu * (lay.station_s[b] - lay.station_s[a]) * g
+                F[lay.station_point[a]] += w
+                F[lay.station_point[b]] += w
+            F[lay.station_point[lay.disk_station]] += lay.disk_mass[:, None] * g[None, :]
+        if loads is not None and not loads.empty:
+            loads.check(self.robot.length, self.robot.name)
+            for pl in loads.points:
+                self._add_point_load(F, M, pl.s, np.asarray(pl.force, float), np.asarray(pl.moment, float))
+            for dl in loads.distributed:
+                s1 = self.robot.length if dl.s1 is None else dl.s1
+                f, m = np.asarray(dl.force, float), np.asarray(dl.moment, float)
+                for a, b, _ in lay.link_stations:
+                    lo, hi = max(dl.s0, lay.station_s[a]), min(s1, lay.station_s[b])
+                    if hi > lo:
+                        self._add_point_load(F, M, 0.5 * (lo + hi), f * (hi - lo), m * (hi - lo))
+        tension = np.asarray(u, dtype=float)
+
+        def element_tension(ell, direction, P):
+            return tension[self.element_tendon], np.zeros_like(ell)
+
+        return ChainLoads(F, M, self.elements, element_tension)
+
+    def _gravity(self, gravity) -> np.ndarray:
+        if gravity is not None:
+            return np.asarray(gravity, dtype=float).reshape(3)
+        return np.asarray(self.robot.gravity, dtype=float) if self.use_gravity else np.zeros(3)
+
+    def _add_point_load(self, F, M, s: float, force: np.ndarray, moment: np.ndarray) -> None:
+        """A load at arc length s, split between the ends of the rigid link that holds s
+        (exact for force and moment on a rigid link)."""
+        lay = self.layout
+        for a, b, body in lay.link_stations:
+            sa, sb = lay.station_s[a], lay.station_s[b]
+            if sa - 1e-12 <= s <= sb + 1e-12:
+                lam = 0.0 if sb - sa <= 0 else (s - sa) / (sb - sa)
+                F[lay.station_point[a]] += (1.0 - lam) * force
+                F[lay.station_point[b]] += lam * force
+                M[body] += moment
+                return
+
+    # -- solving ---------------------------------------------------------------------------------
+    def _equilibrium(self, u, loads=None, gravity=None, params=None, guess=None, warm: bool = True):
+        u = self.check_actuation(u, what="tension")
+        scale, gscale = self._param_values(params)
+        K = (self._k_bend + self._k_twist) * scale[self._coord_section]
+        cl = self._chain_loads(u, loads, gravity, gscale)
+        fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
+        tol = 1e-11 * float(np.max(K))
+        t0 = time.perf_counter()
+        if guess is not None:
+            q0 = np.asarray(guess, dtype=float)
+        elif warm and self._last_q is not None:
+            q0 = self._last_q
+        else:
+            q0 = np.zeros(self.chain.n)
+        out = damped_newton(fun, q0, tol)
+        steps = 0
+        if not out.converged and np.any(q0):
+            out = damped_newton(fun, np.zeros(self.chain.n), tol)
+        if not out.converged:
+            out, steps = self._continuation(u, loads, gravity, gscale, K, tol)
+        if not out.converged:
+            raise SolverError(f"{self.robot.name}: PRB statics did not converge ({out.message}, residual "
+                              f"{out.residual:.3g} N m); try smaller tensions or loads")
+        self._last_q = out.q.copy()
+        out.state.info = {"seconds": time.perf_counter() - t0, "continuation_steps": steps}  # type: ignore[attr-defined]
+        return u, K, cl, out
+
+    def _continuation(self, u, loads, gravity, gscale, K, tol):
+        q = np.zeros(self.chain.n)
+        out = None
+        for steps, lam in enumerate(np.linspace(0.1, 1.0, 10), start=1):
+            cl = self._chain_loads(u * lam, _scaled_loads(loads, lam), self._gravity(gravity) * lam, gscale)
+            out = damped_newton(lambda x, jac=True: self.chain.evaluate(x, K, cl, jac), q, tol)
+            if not out.converged:
+                return out, steps
+            q = out.q
+        return out, 10
+
+    def tendon_lengths(self, kin: Kinematics) -> np.ndarray:
+        P = kin.P
+        return np.array([np.sum(np.linalg.norm(np.diff(P[pts], axis=0), axis=1)) for pts in self.hole_points])
+
+    def _solve(self, u, **options) -> tuple[NewtonOutcome, np.ndarray, np.ndarray]:
+        """Equilibrium, tip position and d tip / d tension (implicit-function theorem)."""
+        u, K, cl, out = self._equilibrium(u, **_solve_kwargs(options))
+        st = out.state
+        tip_point = self.layout.station_point[-1]
+        Jp = self.chain.point_jacobian(st.kin, tip_point)
+        dr_du = st.grad_length.T @ self._gain
+        dq_du = -np.linalg.solve(st.J, dr_du)
+        return out, st.kin.P[tip_point], Jp @ dq_du
+
+    def forward(self, u, loads: Loads | None = None, gravity=None, params: dict | None = None,
+                guess=None, warm: bool = True, **options) -> Shape:
+        u, K, cl, out = self._equilibrium(u, loads, gravity, params, guess, warm)
+        kin = out.state.kin
+        lay = self.layout
+        pos = kin.P[lay.station_point]
+        rot = kin.R[lay.station_body]
+        q = out.q.reshape(-1, 3)
+        shape = Shape(lay.station_s.copy(), pos, rot)
+        shape.info = {"iterations": out.iterations, "residual": out.residual,
+                      "seconds": out.state.info["seconds"],  # type: ignore[attr-defined]
+                      "continuation_steps": out.state.info["continuation_steps"],  # type: ignore[attr-defined]
+                      "tensions": u.tolist(),
+                      "tendon_displacements": (self._rest_lengths - self.tendon_lengths(kin)).tolist(),
+                      "joint_angles": q.tolist(), "disk_s": lay.disks.tolist(),
+                      "disk_positions": kin.P[lay.station_point[lay.disk_station]].tolist()}
+        return shape
+
+    def tip(self, u, **options) -> np.ndarray:
+        return self._solve(u, **options)[1]
+
+    def tendon_displacements(self, u, **options) -> np.ndarray:
+        _, _, _, out = self._equilibrium(u, **_solve_kwargs(options))
+        return self._rest_lengths - self.tendon_lengths(out.state.kin)
+
+    def tip_jacobian(self, u, step=None, **options) -> np.ndarray:
+        return self._solve(u, **options)[2]
+
+    def inverse(self, target: TipTarget, guess=None, tol: float = 1e-9, **options) -> InverseResult:
+        return tension_inverse(self, target, guess, tol=tol, **_solve_kwargs(options))
+
+
+def _solve_kwargs(options: dict) -> dict:
+    return {k: v for k, v in options.items() if k in ("loads", "gravity", "params", "guess", "warm")}
+
+
+def _scaled_loads(loads: Loads | None, lam: float) -> Loads | None:
+    if loads is None or loads.empty:
+        return loads
+    from robots.models.loads import DistributedLoad, PointLoad
+    return Loads(points=tuple(PointLoad(p.s, tuple(lam * np.asarray(p.force)), tuple(lam * np.asarray(p.moment)))
+                              for p in loads.points),
+                 distributed=tuple(DistributedLoad(tuple(lam * np.asarray(d.force)), tuple(lam * np.asarray(d.moment)),
+                                                   d.s0, d.s1) for d in loads.distributed))
