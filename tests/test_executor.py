@@ -21,7 +21,7 @@ from robots.description import load_robot
 
 KEY = b"executor-test-key-0123456789abcdef"
 ROBOT = load_robot("seed001-tdcr")
-CIRCLE = {"robot": "seed001-tdcr", "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01},
+CIRCLE = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01},
           "duration": 2.0, "waypoints": 41}
 
 

@@ -21,7 +21,7 @@ from planner.service.procs import free_port, start_executor
 KEY_HEX = secrets.token_hex(32)
 KEY = bytes.fromhex(KEY_HEX)
 ROBOT = "seed001-tdcr"
-CIRCLE = {"robot": ROBOT, "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01}, "duration": 2.0,
+CIRCLE = {"robot": ROBOT, "model": "cc", "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01}, "duration": 2.0,
           "waypoints": 41}
 
 

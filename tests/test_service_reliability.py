@@ -20,7 +20,7 @@ from planner.errors import PlanningError
 from planner.service.procs import Proc, free_port, start_service
 
 KEY_HEX = secrets.token_hex(32)
-SMALL = {"robot": "seed001-tdcr", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
+SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
 CODES = {"invalid_request", "infeasible", "timed_out", "internal"}
 
 

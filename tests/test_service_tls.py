@@ -70,7 +70,7 @@ def test_plan_publish_and_execute_over_mutual_tls(tmp_path):
             client.wait_for_service("seed001-tdcr", 30)
             watch = StateWatcher(client, "seed001-tdcr", "tls1")
             assert watch.wait_for(lambda m: True, 20)
-            request = {"robot": "seed001-tdcr", "path": {"type": "line", "start": [0, 0], "end": [0.02, 0]},
+            request = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0, 0], "end": [0.02, 0]},
                        "waypoints": 11}
             accepted = None
             for _ in range(5):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import math
+import os
 import queue
 import threading
 import time
@@ -132,7 +133,7 @@ class Executor:
                  ramp_s: float | None = None, max_age_s: float = 300.0, max_clock_skew_s: float = 60.0,
                  max_late_s: float = 0.05, sync_interval_s: float = 0.1, closed_loop: bool = False,
                  correction_every: int = 10, correction_gain: float = 0.5, spin_s: float = 0.0002,
-                 allow_unsigned: bool = False, realtime: bool = True) -> None:
+                 allow_unsigned: bool = False, realtime: bool = True, rt_priority: int | None = None) -> None:
         if rate_hz <= 0 or rate_hz > 20000:
             raise ValueError(f"control rate {rate_hz} Hz: expected (0, 20000] Hz")
         self.robot = robot
@@ -154,6 +155,7 @@ class Executor:
         self.correction_gain = float(correction_gain)
         self.spin_s = float(spin_s)
         self.realtime = realtime
+        self.rt_priority = rt_priority
         self.log = ExecLog(log_path, sync_interval_s=sync_interval_s)
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
@@ -283,6 +285,14 @@ class Executor:
         return self
 
     def _run(self) -> None:
+        if self.rt_priority:
+            # SCHED_FIFO for this thread only (pid 0 = the calling thread on Linux); needs root or
+            # CAP_SYS_NICE. The loop sleeps most of each period, so it cannot starve the machine.
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(int(self.rt_priority)))
+                self.log.append("note", message=f"control thread at SCHED_FIFO priority {self.rt_priority}")
+            except (AttributeError, OSError) as exc:
+                self.log.append("note", message=f"real-time priority refused ({exc}); running at normal priority")
         period = self.period
         next_t = time.perf_counter()
         while not self._closing.is_set():

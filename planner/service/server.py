@@ -185,18 +185,21 @@ class PlanService:
             if publish:
                 self._publishers[robot].put(json.dumps(envelope, allow_nan=False).encode("utf-8"))
                 published = True
-            timing = {**timing, "planning_s": result.get("planning_s"),
-                      "service_s": time.monotonic() - received}
             body = {"format": REPLY_FORMAT, "ok": True, "id": envelope["id"], "checksum": envelope["checksum"],
                     "signed": "signature" in envelope, "published": published,
                     "published_on": keys.trajectory_key(robot) if published else None,
-                    "service": self.config.service_id, "timing": timing,
+                    "service": self.config.service_id,
                     "solver": traj.get("meta", {}).get("timings", {}), "trajectory": traj}
             if "signature" in envelope:
                 body["envelope"] = {k: v for k, v in envelope.items() if k != "trajectory"}
+            text = json.dumps(body, allow_nan=False)
             self._count("ok")
+            # service_s is taken after the reply is serialised, just before it is handed to zenoh,
+            # so that round trip - service_s is the transport's share alone
+            timing = {**timing, "planning_s": result.get("planning_s"), "service_s": time.monotonic() - received}
+            text = text[:-1] + ',"timing":' + json.dumps(timing, allow_nan=False) + "}"
             try:
-                query.reply(query.key_expr, json.dumps(body, allow_nan=False).encode("utf-8"))
+                query.reply(query.key_expr, text.encode("utf-8"))
             finally:
                 query.drop()
         except Exception as exc:

@@ -27,6 +27,9 @@ def register(sub, common) -> None:
                    help="fault when a control tick is this late while moving, s (default 0.05)")
     p.add_argument("--key-file", help="HMAC key that trajectories must be signed with "
                                       "[$CRP_TRAJECTORY_KEY_FILE, $CRP_TRAJECTORY_KEY]")
+    p.add_argument("--rt-priority", type=int, default=50,
+                   help="SCHED_FIFO priority of the control thread when permitted (root/CAP_SYS_NICE), 0 = normal "
+                        "priority (default 50; refused quietly without the right, noted in the log)")
     p.add_argument("--closed-loop", action="store_true", help="correct setpoints from the measured tip (QP fast path)")
     p.add_argument("--sim-model", default="cc", help="model the sim adapter drives (default cc)")
     p.add_argument("--sim-effect", action="append", default=[], metavar="NAME=VALUES",
@@ -61,7 +64,8 @@ def run(args) -> Output:
     try:
         executor = Executor(robot, adapter, log_path=args.log, key=key, executor_id=args.id, rate_hz=args.rate,
                             state_every=args.state_every, sync_interval_s=args.sync_interval, max_age_s=args.max_age,
-                            max_late_s=args.max_late, closed_loop=args.closed_loop)
+                            max_late_s=args.max_late, closed_loop=args.closed_loop,
+                            rt_priority=args.rt_priority or None)
     except AdapterFault as exc:
         raise RequestError(f"adapter {args.adapter}: {exc}") from None
     node = ExecutorNode(executor, options)
