@@ -29,16 +29,17 @@ CHAMBER = {
 
 MATERIAL = {
     "law": Field(str, required=False, default="hooke",
-                 choices=("hooke", "neo-hookean-uni", "neo-hookean-nr", "gent-uni", "gent-nr"),
-                 doc="chamber pressure -> stretch law"),
-    "gent_lambda_m": Field(float, required=False, default=9.8, check="positive",
+                 choices=("hooke", "neo-hookean-uni", "neo-hookean-nr", "neo-hookean-inf", "gent-uni", "gent-nr",
+                          "gent-inf"),
+                 doc="chamber pressure -> stretch law (seed 003 eqs. 4-13, Appendix 1)"),
+    "gent_lambda_m": Field(float, required=False, default=9.8, check=(1.01, 1000.0),
                            doc="Gent limiting stretch (J_m + 3 = lambda_m^2 + 2/lambda_m)"),
     "braid_angle": Field(float, required=False, default=1.5707963267948966, unit="rad",
-                         check=(0.0, 1.5707963268)),
+                         check=(1e-3, 1.5707963268), doc="fibre angle of the INF laws; 90 deg = NR"),
 }
 
 MODEL = {
-    "sections": Field(int, required=False, default=100, check="positive",
+    "sections": Field(int, required=False, default=100, check=(1, 5000),
                       doc="number of discrete VC sections"),
 }
 
@@ -85,6 +86,9 @@ def _build(data: dict, ctx: Context) -> PneumaticRobot:
         require(c["radial_position"] + c["outer_radius"] <= body["outer_radius"] + 1e-12, cctx,
                 "radial_position", "chamber wall reaches outside the body (radial_position + outer_radius "
                 f"= {c['radial_position'] + c['outer_radius']:.4g} m > body outer_radius {body['outer_radius']} m)")
+        require(c["radial_position"] - c["outer_radius"] >= body["inner_radius"] - 1e-12, cctx, "radial_position",
+                "chamber wall reaches into the central lumen (radial_position - outer_radius = "
+                f"{c['radial_position'] - c['outer_radius']:.4g} m < body inner_radius {body['inner_radius']} m)")
         chambers.append(Chamber(**c))
     return PneumaticRobot(
         name=data["name"], kind=data["kind"], description=data["description"], source=data["source"],
