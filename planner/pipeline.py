@@ -1,8 +1,14 @@
-"""The planning pipeline: path -> inverse model along the path -> actuator path -> TOPPRA time law
--> trajectory with model predictions.
+"""The planning pipeline: path -> inverse statics along the path (warm-started point to point)
+-> actuator path (tensions and displacements) -> TOPPRA time law under every rate limit -> check
+every sample against every limit -> model predictions -> trajectory.
 
-Every step checks what it can and fails with a :class:`~planner.errors.PlanningError` that names
-the constraint and where along the path (normalised arc length u, or time t) it binds.
+The mechanics model is chosen per request (``cosserat`` by default for tendon robots; ``cc``,
+``ec`` and the others registered in :mod:`robots.models`). A tension model plans in tensions and
+derives the tendon displacements from the solved shape (plus tendon compliance when the
+description gives it), so both channels are planned and limited whatever the motors command.
+
+Every failure is a :class:`~planner.errors.PlanningError` naming the constraint, where along the
+path (normalised arc length u) or in time it binds, and the closest feasible variant.
 """
 
 from __future__ import annotations
@@ -11,8 +17,10 @@ import time
 from typing import Callable
 
 import numpy as np
+from scipy.interpolate import CubicSpline
 
 from planner.errors import PlanningError, RequestError
+from planner.limits import ChannelLimits, displacement_limits, model_limits
 from planner.paths import build_path
 from planner.progress import null_progress
 from planner.request import PlanRequest
@@ -21,97 +29,116 @@ from robots.description import load_robot
 from robots.errors import DescriptionError, ModelInputError
 from robots.models import get_model
 from robots.models.base import TipTarget
-from solvers.errors import InfeasibleError
+from solvers.errors import InfeasibleError, SolverError
 from solvers.time_scaling import time_parametrize
 
-
-def _limit_vector(request: PlanRequest, key: str, default: np.ndarray) -> np.ndarray:
-    """A per-request override (scalar or one value per actuator) of a description limit."""
-    if key not in request.limits:
-        return default
-    value = np.asarray(request.limits[key], dtype=float).reshape(-1)
-    if value.size == 1:
-        return np.full(default.shape, float(value[0]))
-    if value.size != default.size:
-        raise RequestError(f"limits.{key}: got {value.size} values, expected 1 or {default.size}")
-    return value
-
-
-def _tendon_attr(robot, attr: str) -> np.ndarray:
-    return np.array([np.inf if getattr(t, attr) is None else getattr(t, attr) for t in robot.tendons], dtype=float)
-
-
-def actuator_rate_limits(model, robot, request: PlanRequest) -> tuple[np.ndarray, np.ndarray]:
-    """Velocity and acceleration limits of the commanded actuator coordinates."""
-    if model.actuation == "displacement":
-        v = _limit_vector(request, "max_velocity", _tendon_attr(robot, "max_velocity"))
-        a = _limit_vector(request, "max_acceleration", _tendon_attr(robot, "max_acceleration"))
-    elif model.actuation == "tension":
-        v = _limit_vector(request, "max_tension_rate", _tendon_attr(robot, "max_tension_rate"))
-        a = np.full(v.shape, np.inf)
-    else:
-        v = np.full(model.n_actuators, np.inf)
-        a = np.full(model.n_actuators, np.inf)
-    return v, a
+DEFAULT_MODEL = "cosserat"
 
 
 def load_for_request(request: PlanRequest):
+    """Robot and model of a request (clear request errors for unknown names/options)."""
     try:
         robot = load_robot(request.robot)
     except DescriptionError as exc:
         raise RequestError(str(exc)) from None
+    options = dict(request.model_options)
+    if request.model == "cosserat":
+        options.setdefault("actuation", "tension")  # plan in tensions; displacements follow
     try:
-        model = get_model(request.model, robot, **request.model_options)
+        model = get_model(request.model, robot, **options)
     except (ModelInputError, TypeError) as exc:
         raise RequestError(f"model: {exc}") from None
     return robot, model
 
 
-def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, progress=None) -> np.ndarray:
-    """Inverse solutions at every path point, each warm-started from the previous one."""
+def _bound_report(model, u: np.ndarray, limits: ChannelLimits) -> list[str]:
+    names = model.actuator_names()
+    out = []
+    for i, name in enumerate(names):
+        if u[i] >= limits.upper[i] - 1e-9 * max(1.0, abs(limits.upper[i])):
+            out.append(f"{name} at its maximum {limits.name} {limits.upper[i]:.4g} {limits.unit}")
+    return out
+
+
+def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits: ChannelLimits,
+                     progress=None, displacement=None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Inverse solutions at every path point, each warm-started from the previous one, and
+    ``displacement(u)`` (optional) evaluated right after each solve, while the model's warm state
+    is exactly that solution."""
     progress = progress or null_progress()
     q = np.zeros((len(points), model.n_actuators))
+    disp = np.zeros_like(q) if displacement else None
     guess = None
+    kwargs = {"bounds": (limits.lower, limits.upper)} if model.actuation == "tension" else {}
     for k, point in enumerate(points):
         target = TipTarget(np.nan_to_num(point), free_axes=free_axes)
-        result = model.inverse(target, guess=guess)
+        try:
+            result = model.inverse(target, guess=guess, **kwargs)
+        except SolverError as exc:
+            raise PlanningError(f"inverse statics failed at path fraction u = {u[k]:.3f}: {exc}",
+                                details={"constraint": "solver", "where": {"u": float(u[k])}}) from None
         if result.status != "ok":
             reach = float(u[k - 1]) if k > 0 else 0.0
+            binding = _bound_report(model, result.actuation, limits)
+            constraint = binding[0] if binding else "workspace"
             raise PlanningError(
-                f"tip target {np.round(point * 1e3, 2).tolist()} mm at path fraction u = {u[k]:.3f} is "
-                f"unreachable with model '{model.name}': {result.message}",
-                details={"constraint": "workspace", "where": {"u": float(u[k])},
+                f"tip target {np.round(np.nan_to_num(point) * 1e3, 2).tolist()} mm at path fraction u = {u[k]:.3f} "
+                f"is unreachable with model '{model.name}'" + (f" ({'; '.join(binding)})" if binding else "")
+                + f": {result.message}; the path is feasible up to u = {reach:.3f}",
+                details={"constraint": constraint, "where": {"u": float(u[k])},
                          "closest": {"reachable_until_u": reach}, "tip_error_m": result.tip_error})
         q[k] = result.actuation
+        if displacement:
+            disp[k] = displacement(result.actuation)
         guess = result.actuation
         progress.update(1, f"u={u[k]:.2f}")
-    return q
+    return q, disp
 
 
-def actuator_range(model, request: PlanRequest) -> tuple[np.ndarray, np.ndarray]:
-    """The model's actuator bounds, tightened or moved by the request's limit overrides."""
-    lo, hi = model.actuator_bounds()
-    keys = {"displacement": ("min_displacement", "max_displacement"),
-            "tension": ("min_tension", "max_tension")}.get(model.actuation)
-    if keys:
-        lo = _limit_vector(request, keys[0], lo)
-        hi = _limit_vector(request, keys[1], hi)
-    return lo, hi
-
-
-def check_actuator_range(model, q: np.ndarray, u: np.ndarray, bounds) -> None:
-    lo, hi = bounds
-    names = model.actuator_names()
+def check_range(names: list[str], values: np.ndarray, limits: ChannelLimits, u: np.ndarray) -> None:
+    """Waypoint values within [lower, upper]; the error says which tendon, where, by how much."""
     for i, name in enumerate(names):
-        for bound, bad in ((lo[i], q[:, i] < lo[i] - 1e-12), (hi[i], q[:, i] > hi[i] + 1e-12)):
+        for bound, bad, which in ((limits.lower[i], values[:, i] < limits.lower[i] - 1e-9, "minimum"),
+                                  (limits.upper[i], values[:, i] > limits.upper[i] + 1e-9, "maximum")):
             if np.any(bad):
                 k = int(np.flatnonzero(bad)[0])
-                which = "minimum" if bound == lo[i] else "maximum"
                 raise PlanningError(
-                    f"{name} would need {q[k, i]:.6g} {model.unit} at path fraction u = {u[k]:.3f}, beyond its "
-                    f"{which} {bound:.6g} {model.unit}",
-                    details={"constraint": f"{which} {model.actuation} of {name}", "where": {"u": float(u[k])},
+                    f"{name} would need a {limits.name} of {values[k, i]:.6g} {limits.unit} at path fraction "
+                    f"u = {u[k]:.3f}, beyond its {which} {bound:.6g} {limits.unit}",
+                    details={"constraint": f"{which} {limits.name} of {name}", "where": {"u": float(u[k])},
                              "closest": {"feasible_until_u": float(u[k - 1]) if k else 0.0}})
+
+
+def displacement_map(model, robot):
+    """For a tension model, the commanded tendon displacement of a tension vector: geometric
+    shortening of the solved shape plus the tendon's own stretch (tension - pretension) / stiffness
+    when the description gives a stiffness. None for models without tendon geometry."""
+    if model.actuation != "tension" or not hasattr(model, "tendon_displacements"):
+        return None
+    stiffness = np.array([t.stiffness if t.stiffness else np.inf for t in robot.tendons])
+    pre = robot.effects.get("pretension", 0.0)
+    stretch = np.isfinite(stiffness)
+
+    def displacement(tau: np.ndarray) -> np.ndarray:
+        return model.tendon_displacements(tau) + np.where(stretch, (tau - pre) / np.where(stretch, stiffness, 1.0), 0.0)
+
+    return displacement
+
+
+def _predict(model, law_q: np.ndarray, path_s: np.ndarray, points: int) -> tuple[np.ndarray, int]:
+    """Model-predicted tip at every sample: forward solves (warm, in order) at ``points`` samples,
+    and between them a cubic spline in the path parameter (the tip is as smooth in s as the path;
+    in time it is not, the time law having piecewise-constant acceleration)."""
+    n = len(path_s)
+    idx = np.unique(np.linspace(0, n - 1, min(n, max(2, points))).round().astype(int))
+    tips = np.array([model.tip(law_q[k]) for k in idx])
+    if idx.size == n:
+        return tips, idx.size
+    s_idx, keep = np.unique(path_s[idx], return_index=True)
+    if s_idx.size < 2:
+        return np.repeat(tips[:1], n, axis=0), idx.size
+    spline = CubicSpline(s_idx, tips[keep], axis=0)
+    return spline(np.clip(path_s, s_idx[0], s_idx[-1])), idx.size
 
 
 def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Trajectory:
@@ -122,49 +149,83 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     path = build_path(request.path)
     u, points = path.sample(request.waypoints)
     factory = progress_factory or (lambda total, label: null_progress(total, label))
+    limits = model_limits(model, robot, request)
+    names = model.actuator_names()
 
     t0 = time.perf_counter()
-    with factory(len(points), "inverse along path") as progress:
-        q = solve_along_path(model, points, u, path.free_axes, progress)
-    timings["inverse_s"] = time.perf_counter() - t0
-    bounds = actuator_range(model, request)
-    check_actuator_range(model, q, u, bounds)
+    with factory(len(points), "inverse statics along the path") as progress:
+        q, disp = solve_along_path(model, points, u, path.free_axes, limits, progress, displacement_map(model, robot))
+    check_range(names, q, limits, u)
+    disp_limits = displacement_limits(robot, request) if disp is not None else None
+    if disp is not None:
+        check_range(names, disp, disp_limits, u)
+    timings["inverse_statics_s"] = time.perf_counter() - t0
 
+    # one time law for every constrained coordinate: the model's channel, and displacements too
     t0 = time.perf_counter()
-    vmax, amax = actuator_rate_limits(model, robot, request)
+    coords, lower, upper, vmax, amax = q, limits.lower, limits.upper, limits.rate, limits.accel
+    coord_names = [f"{n} {limits.name}" for n in names]
+    if disp is not None:
+        coords = np.hstack([q, disp])
+        lower, upper = np.r_[limits.lower, disp_limits.lower], np.r_[limits.upper, disp_limits.upper]
+        vmax, amax = np.r_[limits.rate, disp_limits.rate], np.r_[limits.accel, disp_limits.accel]
+        coord_names += [f"{n} displacement" for n in names]
     try:
-        law = time_parametrize(u, q, vmax, amax, duration=request.duration, rate=request.rate,
-                               names=model.actuator_names())
+        law = time_parametrize(u, coords, vmax, amax, duration=request.duration, rate=request.rate,
+                               names=coord_names, lower=lower, upper=upper)
     except InfeasibleError as exc:
         raise PlanningError(str(exc), details={"constraint": exc.constraint, "where": exc.where,
                                                "closest": exc.closest}) from None
     timings["time_law_s"] = time.perf_counter() - t0
 
+    n = len(names)
+    tq, tqd = law.q[:, :n], law.qd[:, :n]
+    t0 = time.perf_counter()
+    refinement = request.options.get("refine", "none")
+    if refinement != "none":
+        tq, tqd = refine(model, robot, request, path, law, tq, limits)
+    timings["refinement_s"] = time.perf_counter() - t0
+
     t0 = time.perf_counter()
     planned = path.at(law.s)
-    predicted = np.array([model.tip(qk) for qk in law.q])
+    predicted, solves = _predict(model, tq, law.s, int(request.options.get("prediction_points", 2 * request.waypoints)))
     snaps = []
-    if request.snapshots:
-        for t in np.linspace(0.0, law.duration, request.snapshots):
-            k = int(np.argmin(np.abs(law.t - t)))
-            shape = model.forward(law.q[k])
-            snaps.append({"time": float(law.t[k]), "s": shape.s.tolist(), "positions": shape.positions.tolist()})
+    for t in np.linspace(0.0, law.duration, request.snapshots) if request.snapshots else []:
+        k = int(np.argmin(np.abs(law.t - t)))
+        shape = model.forward(tq[k])
+        snaps.append({"time": float(law.t[k]), "s": shape.s.tolist(), "positions": shape.positions.tolist()})
     timings["prediction_s"] = time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - start
 
-    is_tension = model.actuation == "tension"
-    lo, hi = bounds
+    mask = np.array([0.0 if k in path.free_axes else 1.0 for k in range(3)])
+    err = np.linalg.norm(np.nan_to_num(planned - predicted) * mask, axis=1)
+    tension = model.actuation == "tension"
+    positions = law.q[:, n:] if disp is not None else (None if tension else tq)
+    velocities = law.qd[:, n:] if disp is not None else (None if tension else tqd)
+    accelerations = law.qdd[:, n:] if disp is not None else (None if tension else law.qdd[:, :n])
+    actuation = robot.actuation if (tension and disp is not None) else model.actuation
+    limit_info = {limits.name: limits.to_dict()}
+    if disp_limits is not None:
+        limit_info["displacement"] = disp_limits.to_dict()
+    if tension:
+        limit_info["min_tension"] = limits.lower.tolist()
     return Trajectory(
-        robot=robot.name, model=model.name, actuation=model.actuation, joint_names=model.actuator_names(),
-        time=law.t,
-        positions=None if is_tension else law.q, velocities=None if is_tension else law.qd,
-        accelerations=None if is_tension else law.qdd,
-        efforts=law.q if is_tension else None, effort_rates=law.qd if is_tension else None,
-        tip_planned=planned, tip_predicted=predicted, shapes=snaps,
-        limits={"actuator_min": lo.tolist(), "actuator_max": hi.tolist(),
-                "velocity_max": [None if not np.isfinite(v) else float(v) for v in vmax],
-                "acceleration_max": [None if not np.isfinite(a) else float(a) for a in amax]},
+        robot=robot.name, model=model.name, actuation=actuation, joint_names=names, time=law.t,
+        positions=positions, velocities=velocities, accelerations=accelerations,
+        efforts=tq if tension else None, effort_rates=tqd if tension else None,
+        tip_planned=planned, tip_predicted=predicted, shapes=snaps, limits=limit_info,
         meta={"request": request.to_dict(), "timings": timings, "optimal_duration_s": law.optimal_duration,
-              "tracking_error_max_m": float(np.nanmax(np.linalg.norm(
-                  np.nan_to_num(planned - predicted) * np.array([1, 1, 0 if 2 in path.free_axes else 1]), axis=1)))},
+              "tracking_error_max_m": float(np.max(err)), "tracking_error_rms_m": float(np.sqrt(np.mean(err**2))),
+              "min_tension_N": float(tq.min()) if tension else None,
+              "prediction": {"forward_solves": solves, "between": "cubic spline in the path parameter"},
+              "time_law": {"grid_points": law.grid_points, "refinement": refinement}},
     )
+
+
+def refine(model, robot, request: PlanRequest, path, law, tq, limits):
+    """Optional inverse-dynamics refinement of the tensions over the timed path."""
+    try:
+        from planner.inverse_dynamics import refine_trajectory
+    except ImportError:
+        raise RequestError("options.refine: 'dynamics' needs the inverse-dynamics module, not installed here") from None
+    return refine_trajectory(model, robot, request, path, law, tq, limits)

@@ -9,6 +9,8 @@ from typing import Any
 from planner.errors import RequestError
 
 REQUEST_FORMAT = "crp-plan-request/1"
+DEFAULT_MODEL = "cosserat"
+OPTION_KEYS = {"refine": ("none", "dynamics"), "prediction_points": None}
 LIMIT_KEYS = ("min_tension", "max_tension", "max_tension_rate", "max_velocity", "max_acceleration",
               "max_displacement", "min_displacement")
 
@@ -28,13 +30,14 @@ def _number(data: dict, key: str, default, *, positive: bool = False, allow_none
 class PlanRequest:
     robot: str
     path: dict
-    model: str = "cc"
+    model: str = "cosserat"
     duration: float | None = None
     rate: float = 100.0
     waypoints: int = 101
     limits: dict = field(default_factory=dict)
     model_options: dict = field(default_factory=dict)
     snapshots: int = 5
+    options: dict = field(default_factory=dict)
 
     @classmethod
     def from_dict(cls, data: Any) -> "PlanRequest":
@@ -54,7 +57,7 @@ class PlanRequest:
             path = {"preset": path}
         if not isinstance(path, dict):
             raise RequestError(f"path: got {path!r}, expected a path object or a preset name")
-        model = data.get("model", "cc")
+        model = data.get("model", DEFAULT_MODEL)
         if not isinstance(model, str):
             raise RequestError(f"model: got {model!r}, expected a model name")
         waypoints = data.get("waypoints", 101)
@@ -82,10 +85,23 @@ class PlanRequest:
         options = data.get("model_options", {})
         if not isinstance(options, dict):
             raise RequestError(f"model_options: got {options!r}, expected an object")
+        plan_options = data.get("options", {})
+        if not isinstance(plan_options, dict):
+            raise RequestError(f"options: got {plan_options!r}, expected an object")
+        for key, value in plan_options.items():
+            if key not in OPTION_KEYS:
+                raise RequestError(f"options.{key}: unknown option; allowed: {', '.join(OPTION_KEYS)}")
+            allowed = OPTION_KEYS[key]
+            if allowed is not None and value not in allowed:
+                raise RequestError(f"options.{key}: got {value!r}, expected one of {', '.join(allowed)}")
+            if key == "prediction_points" and (not isinstance(value, int) or isinstance(value, bool)
+                                               or not 2 <= value <= 100000):
+                raise RequestError(f"options.prediction_points: got {value!r}, expected an integer in [2, 100000]")
         return cls(robot=robot, path=path, model=model, duration=duration, rate=rate, waypoints=waypoints,
-                   limits=dict(limits), model_options=dict(options), snapshots=snapshots)
+                   limits=dict(limits), model_options=dict(options), snapshots=snapshots, options=dict(plan_options))
 
     def to_dict(self) -> dict:
         return {"format": REQUEST_FORMAT, "robot": self.robot, "path": self.path, "model": self.model,
                 "duration": self.duration, "rate": self.rate, "waypoints": self.waypoints,
-                "limits": self.limits, "model_options": self.model_options, "snapshots": self.snapshots}
+                "limits": self.limits, "model_options": self.model_options, "snapshots": self.snapshots,
+                "options": self.options}

@@ -7,9 +7,13 @@ overshoots limits by a few per cent), then samples it at the control rate and ch
 sample against every limit, refining the TOPPRA grid until the check holds.
 
 When a duration is requested, the path speed is capped (an extra path coordinate carrying s with a
-velocity limit) and the cap found by bisection, so that the motion is as uniform as the limits
-allow and lasts the requested time; a duration shorter than the time-optimal one is infeasible and
-the error reports the fastest feasible duration.
+velocity limit) and the cap found by a secant search in log space, so that the motion is as uniform
+as the limits allow and lasts the requested time; a duration shorter than the time-optimal one is
+infeasible and the error reports the fastest feasible duration.
+
+Coordinates with position bounds (tension >= preload) are interpolated with a shape-preserving
+PCHIP where a waypoint sits on a bound: a cubic spline would dip below the preload between two
+waypoints, PCHIP cannot leave the range of neighbouring waypoints.
 """
 
 from __future__ import annotations
@@ -64,12 +68,58 @@ def _solve(path, vlim, alim, gridpoints):
     return inst.compute_trajectory(0.0, 0.0)
 
 
+class BoundedPath:
+    """A geometric path q(s) for toppra: cubic spline per coordinate, PCHIP for coordinates that
+    touch their bounds at some waypoint (so they never cross them in between)."""
+
+    def __init__(self, grid_s: np.ndarray, q_grid: np.ndarray, lower=None, upper=None):
+        from scipy.interpolate import CubicSpline, PchipInterpolator
+
+        self.s = grid_s
+        self.q = q_grid
+        n = q_grid.shape[1]
+        lo = np.full(n, -np.inf) if lower is None else np.broadcast_to(np.asarray(lower, float), (n,))
+        hi = np.full(n, np.inf) if upper is None else np.broadcast_to(np.asarray(upper, float), (n,))
+        span = np.where(np.isfinite(hi - lo), hi - lo, 1.0)
+        touches = np.any((q_grid <= lo + 1e-9 * span) | (q_grid >= hi - 1e-9 * span), axis=0)
+        self.pchip = touches
+        self.parts = [PchipInterpolator(grid_s, q_grid[:, i]) if touches[i] else CubicSpline(grid_s, q_grid[:, i])
+                      for i in range(n)]
+
+    def __call__(self, path_positions, order: int = 0):
+        x = np.asarray(path_positions, dtype=float)
+        out = np.stack([part(x, order) if order else part(x) for part in self.parts], axis=-1)
+        return out
+
+    @property
+    def dof(self) -> int:
+        return len(self.parts)
+
+    @property
+    def path_interval(self):
+        return np.array([self.s[0], self.s[-1]])
+
+    @property
+    def waypoints(self):
+        return self.s, self.q
+
+    def eval(self, s):
+        return self(s, 0)
+
+    def evald(self, s):
+        return self(s, 1)
+
+    def evaldd(self, s):
+        return self(s, 2)
+
+
 def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float | None = None,
                      rate: float = 100.0, tolerance: float = 1e-6, max_refinements: int = 5,
-                     names: list[str] | None = None) -> TimeLaw:
-    """Time law for the path through ``q_grid`` (shape (M, n)) at ``grid_s`` (increasing, 0..1)."""
-    import toppra
+                     names: list[str] | None = None, lower=None, upper=None) -> TimeLaw:
+    """Time law for the path through ``q_grid`` (shape (M, n)) at ``grid_s`` (increasing, 0..1).
 
+    ``lower``/``upper`` are position bounds per coordinate (checked on every sample, and used to
+    choose bound-safe interpolation)."""
     grid_s = np.asarray(grid_s, dtype=float)
     q_grid = np.asarray(q_grid, dtype=float)
     if q_grid.ndim == 1:
@@ -79,8 +129,10 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
     vlim, alim = _limits(vel_limits, n), _limits(acc_limits, n)
     # the path parameter as an extra coordinate lets one velocity limit cap the path speed
     aug = np.column_stack([q_grid, grid_s])
-    path = toppra.SplineInterpolator(grid_s, aug)
-    points = max(200, 4 * len(grid_s))
+    lo_aug = None if lower is None else np.append(np.broadcast_to(lower, (n,)), -np.inf)
+    hi_aug = None if upper is None else np.append(np.broadcast_to(upper, (n,)), np.inf)
+    path = BoundedPath(grid_s, aug, lo_aug, hi_aug)
+    points = max(200, 2 * len(grid_s))
     for refinement in range(max_refinements + 1):
         gridpoints = np.linspace(grid_s[0], grid_s[-1], points)
         traj = _solve(path, np.append(vlim, _BIG), np.append(alim, _BIG), gridpoints)
@@ -97,7 +149,7 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
                     constraint="duration", where="whole path", closest={"duration_s": optimal})
             traj = _match_duration(path, vlim, alim, gridpoints, duration, optimal, traj)
         law = _sample(traj, duration or optimal, rate, n, optimal, points)
-        violation = _worst_violation(law, vlim, alim)
+        violation = _worst_violation(law, vlim, alim, lower, upper)
         if violation is None or violation[0] <= tolerance:
             return law
         points *= 2
@@ -108,25 +160,38 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
 
 
 def _match_duration(path, vlim, alim, gridpoints, duration, optimal, fastest):
-    """Bisection on the path-speed cap so the capped time-optimal law lasts ``duration``."""
+    """Secant search (in log space) for the path-speed cap whose capped time-optimal law lasts
+    just under ``duration``; the caller then slows it uniformly to the exact duration."""
     if duration <= optimal * (1 + 1e-6):
         return fastest
-    lo, hi = 1e-6, 2.0 / duration  # path-speed cap in 1/s; raise hi until it is fast enough
-    for _ in range(60):
-        traj_hi = _solve(path, np.append(vlim, hi), np.append(alim, _BIG), gridpoints)
-        if traj_hi is not None and traj_hi.duration <= duration:
+
+    def timed(cap):
+        traj = _solve(path, np.append(vlim, cap), np.append(alim, _BIG), gridpoints)
+        return traj, (np.inf if traj is None else float(traj.duration))
+
+    best, best_T = fastest, optimal
+    c0 = 1.0 / duration
+    traj0, T0 = timed(c0)
+    if traj0 is not None and T0 <= duration:
+        best, best_T = traj0, T0
+    c1 = c0 * max(T0, duration) / duration * 1.02
+    traj1, T1 = timed(c1)
+    if traj1 is not None and T1 <= duration and T1 > best_T:
+        best, best_T = traj1, T1
+    x0, f0 = np.log(c0), np.log(T0 / duration)
+    x1, f1 = np.log(c1), np.log(T1 / duration)
+    for _ in range(12):
+        if best_T >= duration * (1 - 2e-3):
             break
-        hi *= 2.0
-    best = traj_hi
-    for _ in range(60):
-        mid = 0.5 * (lo + hi)
-        traj = _solve(path, np.append(vlim, mid), np.append(alim, _BIG), gridpoints)
-        if traj is None or traj.duration > duration:
-            lo = mid
+        if not np.isfinite(f1) or f1 == f0:
+            x2 = x1 + 0.05
         else:
-            hi, best = mid, traj
-        if best is not None and abs(best.duration - duration) <= 1e-4 * duration:
-            break
+            x2 = x1 - f1 * (x1 - x0) / (f1 - f0)
+            x2 = min(max(x2, x1 - 1.0), x1 + 1.0)
+        traj2, T2 = timed(np.exp(x2))
+        if traj2 is not None and T2 <= duration and T2 > best_T:
+            best, best_T = traj2, T2
+        x0, f0, x1, f1 = x1, f1, x2, np.log(T2 / duration) if np.isfinite(T2) else np.inf
     return best
 
 
@@ -154,10 +219,21 @@ def _sample(traj, duration, rate, n, optimal, points) -> TimeLaw:
                    optimal_duration=optimal, grid_points=points)
 
 
-def _worst_violation(law: TimeLaw, vlim, alim):
+def _worst_violation(law: TimeLaw, vlim, alim, lower=None, upper=None):
     """Largest relative excess over any limit, checked on analytic derivatives at the samples and
-    on finite differences of the samples (what an executor interpolating them would see)."""
+    on finite differences of the samples (what an executor interpolating them would see), and on
+    the position bounds."""
     worst = None
+    n = law.q.shape[1]
+    for kind, bound, sign in (("lower bound", lower, -1.0), ("upper bound", upper, 1.0)):
+        if bound is None:
+            continue
+        b = np.broadcast_to(np.asarray(bound, dtype=float), (n,))
+        scale = np.where(np.isfinite(b), np.maximum(np.abs(b), 1e-9), 1.0)
+        excess = np.where(np.isfinite(b)[None, :], sign * (law.q - b[None, :]) / scale[None, :], -np.inf)
+        k = np.unravel_index(int(np.argmax(excess)), excess.shape)
+        if excess[k] > 1e-9 and (worst is None or excess[k] > worst[0]):
+            worst = (float(excess[k]), kind, int(k[1]), float(law.t[k[0]]))
     dt = np.diff(law.t)
     fd_v = np.diff(law.q, axis=0) / dt[:, None]
     for kind, values, lim, times in (
@@ -169,4 +245,4 @@ def _worst_violation(law: TimeLaw, vlim, alim):
         k = np.unravel_index(int(np.argmax(excess)), excess.shape)
         if worst is None or excess[k] > worst[0]:
             worst = (float(excess[k]), kind, int(k[1]), float(times[k[0]]))
-    return worst if worst[0] > 0 else None
+    return worst if worst is not None and worst[0] > 0 else None

@@ -80,20 +80,14 @@ class RodProblem:
         self.stations = tuple(sorted(set(stations)))
         self.disks = [d for d in robot.disks if d.s > 1e-12]
         self.layout = RodLayout(self.n_t, variant == "kirchhoff", actuation == "displacement")
-        self.eq = RodEquations(self.layout)
         self.slack_smoothing = slack_smoothing
-        n_st, n_d = len(self.stations), len(self.disks)
-        self.P = ParamLayout([
-            ("act", self.n_t), ("gravity", 3), ("station_force", 3 * n_st), ("station_moment", 3 * n_st),
-            ("EIx", self.n_sec), ("EIy", self.n_sec), ("GJ", self.n_sec), ("EA", self.n_sec),
-            ("GAx", self.n_sec), ("GAy", self.n_sec), ("rhoA", self.n_sec),
-            ("dist_force", 3 * self.n_sec), ("dist_moment", 3 * self.n_sec),
-            ("r", self.n_t), ("theta", self.n_t), ("disk_mass", n_d),
-            ("k", self.n_t), ("pre", self.n_t), ("zero", self.n_t)])
         events = [b for _, b in self.sections] + list(self.stations) + [d.s for d in self.disks]
         self.mesh = build_mesh(self.L, events, max_step) / self.L   # dimensionless
         self.twist = np.array([t.twist for t in robot.tendons])
         self.ends = np.array([t.end for t in robot.tendons])
+        self.scheme = scheme
+        self.eq = self._equations()
+        self.P = ParamLayout(self._param_entries())
         self._build(scheme)
 
     # -- symbolic construction -------------------------------------------------------------------
@@ -107,57 +101,83 @@ class RodProblem:
         mid = 0.5 * (self.mesh[k] + self.mesh[k + 1]) * self.L
         return (mid < self.ends).astype(float)
 
-    def _build(self, scheme: CollocationScheme) -> None:
+    def _equations(self) -> RodEquations:
+        return RodEquations(self.layout)
+
+    def _param_entries(self) -> list[tuple[str, int]]:
+        """Named blocks of the flat parameter vector (subclasses append theirs)."""
+        n_st, n_d = len(self.stations), len(self.disks)
+        return [
+            ("act", self.n_t), ("gravity", 3), ("station_force", 3 * n_st), ("station_moment", 3 * n_st),
+            ("EIx", self.n_sec), ("EIy", self.n_sec), ("GJ", self.n_sec), ("EA", self.n_sec),
+            ("GAx", self.n_sec), ("GAy", self.n_sec), ("rhoA", self.n_sec),
+            ("dist_force", 3 * self.n_sec), ("dist_moment", 3 * self.n_sec),
+            ("r", self.n_t), ("theta", self.n_t), ("disk_mass", n_d),
+            ("k", self.n_t), ("pre", self.n_t), ("zero", self.n_t)]
+
+    def _interval_params(self, p, k: int):
+        """q_k of :class:`RodEquations` on interval k, as an expression of p."""
         P, sc, L = self.P, self.scales, self.L
-        p = ca.SX.sym("p", P.size)
-        self.p_sym = p
         F0, M0, EI0 = sc.force, sc.moment, sc.stiffness
         g = p[P["gravity"]]
+        sec = self.section_of(0.5 * (self.mesh[k] + self.mesh[k + 1]) * L)
+        act = self.active(k)
+        tau = p[P["act"]] / F0 * act if not self.layout.displacement else ca.DM.zeros(self.n_t)
+        bend = ca.vertcat(p[P["EIx"]][sec], p[P["EIy"]][sec], p[P["GJ"]][sec]) / EI0
+        axial = ca.vertcat(p[P["EA"]][sec], p[P["GAx"]][sec], p[P["GAy"]][sec]) / F0
+        fdist = (p[P["rhoA"]][sec] * g + p[P["dist_force"]][3 * sec:3 * sec + 3]) * L / F0
+        ldist = p[P["dist_moment"]][3 * sec:3 * sec + 3] * L / M0
+        return ca.vertcat(tau, ca.DM(act), bend, axial, fdist, ldist, p[P["r"]] / L, p[P["theta"]],
+                          ca.DM(self.twist * L))
 
-        def interval_params(k: int):
-            sec = self.section_of(0.5 * (self.mesh[k] + self.mesh[k + 1]) * L)
-            act = self.active(k)
-            tau = p[P["act"]] / F0 * act if not self.layout.displacement else ca.DM.zeros(self.n_t)
-            bend = ca.vertcat(p[P["EIx"]][sec], p[P["EIy"]][sec], p[P["GJ"]][sec]) / EI0
-            axial = ca.vertcat(p[P["EA"]][sec], p[P["GAx"]][sec], p[P["GAy"]][sec]) / F0
-            fdist = (p[P["rhoA"]][sec] * g + p[P["dist_force"]][3 * sec:3 * sec + 3]) * L / F0
-            ldist = p[P["dist_moment"]][3 * sec:3 * sec + 3] * L / M0
-            return ca.vertcat(tau, ca.DM(act), bend, axial, fdist, ldist, p[P["r"]] / L, p[P["theta"]],
-                              ca.DM(self.twist * L))
+    def _point_load(self, p, s_dimless: float, y):
+        """Force and moment (SI, base frame) applied at this arc length (stations and disk weights);
+        ``y`` is the state there (unused in statics; the dynamics adds the disks' inertia)."""
+        P, L = self.P, self.L
+        g = p[P["gravity"]]
+        force = ca.DM.zeros(3)
+        moment = ca.DM.zeros(3)
+        for j, s in enumerate(self.stations):
+            if abs(s / L - s_dimless) < 1e-12:
+                force = force + p[P["station_force"]][3 * j:3 * j + 3]
+                moment = moment + p[P["station_moment"]][3 * j:3 * j + 3]
+        for j, d in enumerate(self.disks):
+            if abs(d.s / L - s_dimless) < 1e-12:
+                force = force + p[P["disk_mass"]][j] * g
+        return force, moment
 
-        def point_load(s_dimless: float):
-            """Force and moment applied at this arc length (stations and disks)."""
-            force = ca.DM.zeros(3)
-            moment = ca.DM.zeros(3)
-            for j, s in enumerate(self.stations):
-                if abs(s / L - s_dimless) < 1e-12:
-                    force = force + p[P["station_force"]][3 * j:3 * j + 3]
-                    moment = moment + p[P["station_moment"]][3 * j:3 * j + 3]
-            for j, d in enumerate(self.disks):
-                if abs(d.s / L - s_dimless) < 1e-12:
-                    force = force + p[P["disk_mass"]][j] * g
-            return force, moment
+    def _jump(self, p, k: int, y_end):
+        """Total wrench across a mesh boundary: drops by the point load applied there."""
+        F0, M0 = self.scales.force, self.scales.moment
+        force, moment = self._point_load(p, self.mesh[k], y_end)
+        out = ca.SX(y_end)
+        out[7:10] = y_end[7:10] - force / F0
+        out[10:13] = y_end[10:13] - moment / M0
+        return out
 
-        def jump(k: int, y_end):
-            force, moment = point_load(self.mesh[k])
-            out = ca.SX(y_end)
-            out[7:10] = y_end[7:10] - force / F0
-            out[10:13] = y_end[10:13] - moment / M0
-            return out
+    def _bc(self, p, y0, yL):
+        """Clamped base; the tip wrench equals the point load there (and the tension law)."""
+        F0, M0 = self.scales.force, self.scales.moment
+        base = [y0[0:3], y0[3:7] - ca.DM([1, 0, 0, 0])]
+        if self.layout.displacement:
+            base.append(y0[self.layout.length_slice()])
+        force, moment = self._point_load(p, 1.0, yL)
+        tip = [yL[7:10] - force / F0, yL[10:13] - moment / M0]
+        if self.layout.displacement:
+            tip.append(yL[self.layout.tension_slice()] - self.tension_law(yL, p) / F0)
+        return ca.vertcat(*base, *tip)
 
-        def bc(y0, yL):
-            base = [y0[0:3], y0[3:7] - ca.DM([1, 0, 0, 0])]
-            if self.layout.displacement:
-                base.append(y0[self.layout.length_slice()])
-            force, moment = point_load(1.0)
-            tip = [yL[7:10] - force / F0, yL[10:13] - moment / M0]
-            if self.layout.displacement:
-                tip.append(yL[self.layout.tension_slice()] - self.tension_law(yL, p) / F0)
-            return ca.vertcat(*base, *tip)
+    def _transcribe(self, p, scheme: CollocationScheme):
+        return transcribe(ny=self.layout.ny, nz=self.layout.nz, p=p, mesh=self.mesh, f=self.eq.f,
+                          g=self.eq.g, interval_params=lambda k: self._interval_params(p, k),
+                          jump=lambda k, y: self._jump(p, k, y), bc=lambda y0, yL: self._bc(p, y0, yL),
+                          scheme=scheme, name="rod")
 
-        self.tr = transcribe(ny=self.layout.ny, nz=self.layout.nz, p=p, mesh=self.mesh, f=self.eq.f,
-                             g=self.eq.g, interval_params=interval_params, jump=jump, bc=bc, scheme=scheme,
-                             name="rod")
+    def _build(self, scheme: CollocationScheme) -> None:
+        P = self.P
+        p = ca.SX.sym("p", P.size)
+        self.p_sym = p
+        self.tr = self._transcribe(p, scheme)
         w = ca.SX.sym("w", self.tr.size)
         G = self.tr.residual(w, p)
         act = p[P["act"]]
@@ -175,7 +195,8 @@ class RodProblem:
         self.E = np.array(ca.DM(ca.Function("E", [w], [E])(np.zeros(self.tr.size))).full())
         self.scheme = scheme
         self.quad = scheme.quadrature_weights()
-        self._shooting_parts = (interval_params, jump, bc)
+        self._shooting_parts = (lambda k: self._interval_params(p, k), lambda k, y: self._jump(p, k, y),
+                                lambda y0, yL: self._bc(p, y0, yL))
 
     def shooting_problem(self, p: np.ndarray, tensions: np.ndarray):
         """The same equations as a :class:`solvers.shooting.ShootingProblem` (numeric), for the
@@ -642,7 +663,7 @@ class CosseratModel(Model):
     # -- inverse ---------------------------------------------------------------------------------
     def inverse(self, target: TipTarget, guess=None, loads: Loads | None = None, gravity=None,
                 params: dict | None = None, tol: float = 1e-9, max_iter: int = 50,
-                effort_weight: float = 1e-6, **options) -> InverseResult:
+                effort_weight: float = 1e-6, bounds=None, **options) -> InverseResult:
         """Tip target -> actuation minimising effort sum((u - u_min)^2) within the actuator bounds.
 
         Reduced-space SQP: each iteration solves the forward statics for the current actuation
@@ -650,8 +671,9 @@ class CosseratModel(Model):
         least-squares problem: the tip error on the constrained axes (weighted heavily) plus the
         effort (weighted by ``effort_weight`` relative to one length-squared). When the target is
         outside the reachable set the same problem returns the closest reachable actuation, with
-        status ``unreachable`` and the remaining distance."""
-        lo, hi = self.actuator_bounds()
+        status ``unreachable`` and the remaining distance. ``bounds`` narrows the description's
+        actuator range for this solve (a plan's own limits)."""
+        lo, hi = self.actuator_bounds() if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
         if not np.all(np.isfinite(hi)):
             raise ModelInputError(f"{self.robot.name}: inverse statics needs finite actuator maxima")
         u = np.clip(np.asarray(guess, dtype=float) if guess is not None else self.rest_actuation(), lo, hi)

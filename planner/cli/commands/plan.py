@@ -13,7 +13,7 @@ from planner.progress import Progress
 from planner.request import LIMIT_KEYS, PlanRequest
 
 DEFAULT_ROBOT = "seed001-tdcr"
-DEFAULT_MODEL = "cc"
+DEFAULT_MODEL = "cosserat"
 
 
 def register(sub, common) -> None:
@@ -37,6 +37,9 @@ def register(sub, common) -> None:
     p.add_argument("--limit", action="append", default=[], metavar="KEY=VALUE",
                    help=f"override a limit ({', '.join(LIMIT_KEYS)}); repeatable")
     p.add_argument("--out", default="out", help="output directory (default ./out)")
+    p.add_argument("--batch", metavar="SPEC", help="plan every job of a TOML/JSON batch spec in parallel "
+                   "(see planner/batch.py); reruns skip finished jobs")
+    p.add_argument("--workers", type=int, help="parallel workers for --batch (default: all cores)")
     p.add_argument("--remote", metavar="ENDPOINT",
                    help="plan on a `crp serve` service reached at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of here")
     p.add_argument("--publish", action="store_true", help="with --remote: the service also publishes the plan to executors")
@@ -117,8 +120,23 @@ def summarize(traj, files: dict) -> dict:
     }
 
 
+def run_batch(args) -> Output:
+    from planner.batch import read_spec, run_batch as batch
+
+    total = len(read_spec(args.batch))
+    with Progress(total, "batch") as progress:
+        data = batch(args.batch, args.out, workers=args.workers, progress=progress)
+    lines = [f"batch: {data['done']} planned, {data['skipped']} skipped, {data['failed']} failed "
+             f"({data['workers']} workers); index {data['index']}"]
+    lines += [f"  {r['name']}: {r['status']}" + (f" ({r['error']})" if r.get("error") else "") for r in data["results"]]
+    return Output(data, "\n".join(lines), exit_code=0 if data["failed"] == 0 else 1)
+
+
 def run(args) -> Output:
     from planner.pipeline import plan
+
+    if args.batch:
+        return run_batch(args)
 
     request = build_request(args)
     if args.remote:
