@@ -319,6 +319,12 @@ def tension_inverse(model: Any, target: TipTarget, guess=None, tol: float = 1e-9
         step = float(np.max(np.abs(du) / span)) if du.size else 0.0
         if err <= tol and step < 1e-3:
             break
+        for _ in range(30):       # keep the next actuation where the statics solve
+            try:
+                model._solve(u + du, **solve_options)
+                break
+            except SolverError:
+                du = 0.5 * du
         u = u + du
         if step < 1e-13:
             break
