@@ -13,7 +13,10 @@ path (normalised arc length u) or in time it binds, and the closest feasible var
 
 from __future__ import annotations
 
+import json
+import threading
 import time
+from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
@@ -35,6 +38,30 @@ from solvers.time_scaling import time_parametrize
 DEFAULT_MODEL = "cosserat"
 
 
+_MODELS = threading.local()
+_CACHE_SIZE = 8
+
+
+def _cached_model(robot, name: str, options: dict):
+    """Models are expensive to build (symbolic functions) and cheap to reuse: keep the last few per
+    thread (a model carries warm-start state, so threads do not share one). The key includes the
+    description file's modification time, so an edited file is rebuilt."""
+    cache = getattr(_MODELS, "lru", None)
+    if cache is None:
+        cache = _MODELS.lru = OrderedDict()
+    source = robot.raw.get("__file__", "")
+    key = (robot.name, robot.kind, json.dumps(robot.raw, sort_keys=True, default=str), name,
+           json.dumps(options, sort_keys=True, default=str), source)
+    if key in cache:
+        cache.move_to_end(key)
+        return cache[key]
+    model = get_model(name, robot, **options)
+    cache[key] = model
+    while len(cache) > _CACHE_SIZE:
+        cache.popitem(last=False)
+    return model
+
+
 def load_for_request(request: PlanRequest):
     """Robot and model of a request (clear request errors for unknown names/options)."""
     try:
@@ -45,7 +72,7 @@ def load_for_request(request: PlanRequest):
     if request.model == "cosserat":
         options.setdefault("actuation", "tension")  # plan in tensions; displacements follow
     try:
-        model = get_model(request.model, robot, **options)
+        model = _cached_model(robot, request.model, options)
     except (ModelInputError, TypeError) as exc:
         raise RequestError(f"model: {exc}") from None
     return robot, model

@@ -23,7 +23,7 @@ from typing import Callable, Sequence
 import casadi as ca
 import numpy as np
 import scipy.linalg as sl
-from scipy.linalg.lapack import dgetrf, dgetrs
+from scipy.linalg.lapack import dgetrf, dgetri, dgetrs
 
 
 @dataclass(frozen=True)
@@ -164,12 +164,18 @@ class Transcription:
 def transcribe(*, ny: int, nz: int, p: ca.SX, mesh: np.ndarray,
                f: Callable, g: Callable, interval_params: Callable[[int], ca.SX],
                jump: Callable[[int, ca.SX], ca.SX], bc: Callable[[ca.SX, ca.SX], ca.SX],
-               scheme: CollocationScheme = CollocationScheme(), name: str = "bvp") -> Transcription:
+               scheme: CollocationScheme = CollocationScheme(), name: str = "bvp",
+               node_params: Callable[[int, int], ca.SX] | None = None) -> Transcription:
     """Build G(w, p) for the BVP described in the module docstring.
 
     ``f(y, z, s, q)`` and ``g(y, z, s, q)`` return SX expressions; ``interval_params(k)`` gives
     q_k as an SX expression of ``p``; ``jump(k, y_end)`` maps the state at the end of interval k-1
-    to the start of interval k (k = 1..K-1); ``bc(y0, yK)`` returns ny residuals."""
+    to the start of interval k (k = 1..K-1); ``bc(y0, yK)`` returns ny residuals.
+
+    ``node_params(k, j)`` (optional) gives extra parameters for collocation point j = 1..d of
+    interval k, appended to q_k where f and g are evaluated there: quantities that vary from
+    point to point rather than per interval, such as the history terms of an implicit time
+    discretisation, which are known at every collocation point from the previous steps."""
     C, D = scheme.matrices()
     tau = scheme.points()
     d = scheme.degree
@@ -200,7 +206,8 @@ def transcribe(*, ny: int, nz: int, p: ca.SX, mesh: np.ndarray,
     for k in range(K):
         h = mesh[k + 1] - mesh[k]
         q = interval_params(k)
-        q_sym = ca.SX.sym("q", q.shape[0])
+        extra = node_params(k, 1).shape[0] if node_params is not None else 0
+        q_sym = ca.SX.sym("q", q.shape[0] + extra)
         fk = ca.Function("f", [ys_sym, zs_sym, s_sym, q_sym], [f(ys_sym, zs_sym, s_sym, q_sym)])
         gk = ca.Function("g", [ys_sym, zs_sym, s_sym, q_sym], [g(ys_sym, zs_sym, s_sym, q_sym)])
         Y = [w[y_index[k, r].tolist()] for r in range(d + 1)]
@@ -213,8 +220,9 @@ def transcribe(*, ny: int, nz: int, p: ca.SX, mesh: np.ndarray,
         for j in range(1, d + 1):
             sj = mesh[k] + h * tau[j]
             deriv = sum(C[j, r] * Y[r] for r in range(d + 1))
-            res.append(deriv - h * fk(Y[j], Z[j - 1], sj, q))
-            res.append(gk(Y[j], Z[j - 1], sj, q))
+            qj = q if node_params is None else ca.vertcat(q, node_params(k, j))
+            res.append(deriv - h * fk(Y[j], Z[j - 1], sj, qj))
+            res.append(gk(Y[j], Z[j - 1], sj, qj))
             row += ny + nz
         rows_interval[k] = np.arange(start, row)
         y_end = sum(D[r] * Y[r] for r in range(d + 1))
@@ -330,6 +338,8 @@ class CondensedFactor:
         self.B_lu = [dgetrf(Bk) for Bk in blocks["B"]]
         if any(info != 0 for _, _, info in self.B_lu):
             raise np.linalg.LinAlgError("singular interval block in the collocation Jacobian")
+        self.B_inv = None
+        self.solves = 0
         self.M = -self._interval_solve(blocks["A"])                   # (K, mI, ny)
         # Phi_k = -(CX + CI M_{k-1}) for k = 1..K-1
         if K > 1:
@@ -337,12 +347,17 @@ class CondensedFactor:
         else:
             self.Phi = np.zeros((0, ny, ny))
         T = np.eye(ny)
-        self.T = [T]
+        Ts = [T]
         for k in range(K - 1):
             T = self.Phi[k] @ T
-            self.T.append(T)
+            Ts.append(T)
+        self.T_arr = np.array(Ts)                                     # (K, ny, ny)
         self.BXI = blocks["BX"] + blocks["BI"] @ self.M[-1]
-        self.S_lu = sl.lu_factor(blocks["B0"] + self.BXI @ self.T[-1])
+        self.S_lu = sl.lu_factor(blocks["B0"] + self.BXI @ self.T_arr[-1])
+
+    # a factorisation reused for several solves (chord steps, time stepping) pays once for
+    # explicit block inverses: one batched product per solve instead of K LAPACK calls
+    FAST_AFTER = 2
 
     def _interval_solve(self, rhs: np.ndarray) -> np.ndarray:
         """B_k^-1 rhs_k for every interval k; rhs (K, mI, m)."""
@@ -363,9 +378,9 @@ class CondensedFactor:
             c = rC - self.b["CI"] @ a[:-1]
             for k in range(1, K):
                 t[k] = self.Phi[k - 1] @ t[k - 1] + c[k - 1]
-        x0 = sl.lu_solve(self.S_lu, R[tr.rows_bc] - self.BXI @ t[-1] - self.b["BI"] @ a[-1])
-        X = np.einsum("kij,jm->kim", np.array(self.T), x0) + t    # (K, ny, m)
-        I = np.einsum("kij,kjm->kim", self.M, X) + a              # (K, mI, m)
+        x0 = sl.lu_solve(self.S_lu, R[tr.rows_bc] - self.BXI @ t[-1] - self.b["BI"] @ a[-1], check_finite=False)
+        X = self.T_arr @ x0 + t                                   # (K, ny, m)
+        I = self.M @ X + a                                        # (K, mI, m)
         out = np.empty((tr.size, m))
         out[s.cols_X.reshape(-1)] = X.reshape(-1, m)
         out[s.cols_I.reshape(-1)] = I.reshape(-1, m)
