@@ -361,6 +361,8 @@ class CondensedFactor:
 
     def _interval_solve(self, rhs: np.ndarray) -> np.ndarray:
         """B_k^-1 rhs_k for every interval k; rhs (K, mI, m)."""
+        if self.B_inv is not None:
+            return self.B_inv @ rhs
         return np.array([dgetrs(lu, piv, r)[0] for (lu, piv, _), r in zip(self.B_lu, rhs)])
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
@@ -370,6 +372,9 @@ class CondensedFactor:
         R = rhs[:, None] if one else rhs
         m = R.shape[1]
         K, ny = s.K, s.ny
+        self.solves += 1
+        if self.B_inv is None and self.solves >= self.FAST_AFTER:
+            self.B_inv = np.array([dgetri(lu, piv)[0] for lu, piv, _ in self.B_lu])
         rE = R[tr.rows_interval]                                  # (K, mI, m)
         a = self._interval_solve(rE)                              # (K, mI, m)
         t = np.zeros((K, ny, m))
