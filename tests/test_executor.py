@@ -299,3 +299,18 @@ def test_state_messages_are_json(tmp_path, circle):
     events = [json.loads(m)["event"] for m in published if json.loads(m)["event"]]
     assert any(e["type"] == "accepted" for e in events)
     ex.close()
+
+
+def test_plays_a_cosserat_tension_plan_on_the_tension_twin(tmp_path):
+    traj = plan(PlanRequest.from_dict({"robot": "seed001-tdcr", "model": "cosserat", "waypoints": 11,
+                                       "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}}))
+    assert traj.actuation == "tension"
+    sim = SimulatedAdapter(ROBOT, "cosserat", tip_every=25)   # a Cosserat solve costs ms: not every tick
+    ex = make(tmp_path, sim)
+    assert ex.limits.actuation == "tension" and np.allclose(ex.limits.lower, 0.2)
+    ticks = play(ex, traj)
+    assert ex.completed[-1]["how"] == "completed"
+    sp = np.array([t["sp"] for t in ticks])
+    assert np.all(sp >= 0.2 - 1e-9)                            # never below the preload: no slack
+    assert np.all(np.max(np.abs(np.diff(sp, axis=0)), axis=0) <= 20.0 * ex.period * (1 + 1e-6))
+    ex.close()

@@ -35,6 +35,8 @@ def register(sub, common) -> None:
     p.add_argument("--sim-effect", action="append", default=[], metavar="NAME=VALUES",
                    help="hidden effect of the sim adapter: actuator_gain=0.8, actuator_offset=0.001, tip_load=0,-0.01,0")
     p.add_argument("--sim-noise-tip", type=float, default=0.0, help="sim tip measurement noise, m (1 sigma)")
+    p.add_argument("--sim-tip-every", type=int, default=1,
+                   help="sim: evaluate the model tip every N ticks (a Cosserat solve costs ms; default 1)")
     p.add_argument("--sim-fail-after", type=int, help="sim adapter stops answering after N setpoints (rehearsal)")
     p.add_argument("--serial-timeout", type=float, default=0.05, help="serial: answer timeout in s (default 0.05)")
     zconfig.add_arguments(p)
@@ -58,7 +60,8 @@ def run(args) -> Output:
     options = zconfig.from_args(args)
     if args.adapter == "sim":
         adapter = open_adapter("sim", robot, model=args.sim_model, effects=[effect_from_spec(s) for s in args.sim_effect],
-                               noise_tip=args.sim_noise_tip, fail_after=args.sim_fail_after)
+                               noise_tip=args.sim_noise_tip, fail_after=args.sim_fail_after,
+                               tip_every=args.sim_tip_every)
     else:
         adapter = open_adapter(args.adapter, robot, timeout_s=args.serial_timeout)
     try:
