@@ -49,7 +49,9 @@ class Measurement:
     """What the estimator is given. ``marker_s`` are material arc lengths (m) of the markers,
     ``markers`` their measured base-frame positions (k, 3), ``noise`` the marker standard deviation
     (m). ``tip_rotation`` (3x3, optional) is an orientation sensor at the tip with standard
-    deviation ``angle_noise`` (rad)."""
+    deviation ``angle_noise`` (rad). ``base_wrench`` (6, optional) is a force/torque sensor under
+    the base reporting the resultant of the external loads (N, N m about the base origin, base
+    frame) with standard deviations ``wrench_noise`` (force, moment)."""
 
     pressures: np.ndarray
     marker_s: np.ndarray
@@ -57,6 +59,8 @@ class Measurement:
     noise: float = 5e-4
     tip_rotation: np.ndarray | None = None
     angle_noise: float = 0.01
+    base_wrench: np.ndarray | None = None
+    wrench_noise: tuple[float, float] = (0.02, 5e-4)
     truth: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -120,16 +124,19 @@ def estimate_contact_force(model: PneumaticModel, meas: Measurement, *, contact:
     def residual_at(f_local, s):
         evals[0] += 1
         try:
-            pts, tip_R = model.points(u, meas.marker_s, local_loads=[(s, f_local)], params=params)
+            pts, tip_R, wrench = model.points(u, meas.marker_s, local_loads=[(s, f_local)], params=params)
         except LawRangeError:
             return None
         r = (pts - meas.markers).ravel() / meas.noise
+        if meas.base_wrench is not None:
+            sf, sm = meas.wrench_noise
+            r = np.concatenate((r, (wrench[:3] - meas.base_wrench[:3]) / sf, (wrench[3:] - meas.base_wrench[3:]) / sm))
         if meas.tip_rotation is not None:
             D = tip_R.T @ meas.tip_rotation
             r = np.r_[r, 0.5 * np.array([D[2, 1] - D[1, 2], D[0, 2] - D[2, 0], D[1, 0] - D[0, 1]]) / meas.angle_noise]
         return r
 
-    size = meas.markers.size + (3 if meas.tip_rotation is not None else 0)
+    size = meas.markers.size + (3 if meas.tip_rotation is not None else 0) + (6 if meas.base_wrench is not None else 0)
 
     def safe(r):
         return np.full(size, 1e3) if r is None else r
@@ -168,14 +175,16 @@ def estimate_contact_force(model: PneumaticModel, meas: Measurement, *, contact:
 def synthetic_measurement(robot: Any, pressures: Sequence[float], force: Sequence[float], s: float,
                           marker_s: Sequence[float], noise: float, rng: np.random.Generator, *,
                           frame: str = "base", sections: int = 400, law: str | None = None,
-                          tip_angle_noise: float | None = None, params: dict | None = None) -> Measurement:
+                          tip_angle_noise: float | None = None, wrench_noise: tuple[float, float] | None = None,
+                          params: dict | None = None) -> Measurement:
     """Markers of a segment under one point force, computed with a *finer* model (``sections``,
     default 400) than the estimator's and perturbed by Gaussian noise (m).
 
     ``frame="base"``: ``force`` is fixed in the base frame (a rigid indenter pushing in a fixed
     direction), solved through the tip-orientation iteration. ``frame="body"``: ``force`` is in
     the body frame at s in the *loaded* shape (e.g. (fx, fy, 0) is a contact normal to the
-    surface). ``truth["force"]`` is always the base-frame force that acted."""
+    surface). ``truth["force"]`` is always the base-frame force that acted. ``tip_angle_noise``
+    (rad) adds a noisy tip orientation, ``wrench_noise`` (N, N m) a noisy base force/torque sensor."""
     if frame not in ("base", "body"):
         raise ModelInputError(f"frame is {frame!r}, allowed: base, body")
     truth_model = PneumaticModel(robot, law=law, sections=sections)
@@ -196,7 +205,11 @@ def synthetic_measurement(robot: Any, pressures: Sequence[float], force: Sequenc
         K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
         dR = np.eye(3) + (np.sin(th) / th if th > 0 else 1.0) * K + ((1 - np.cos(th)) / th**2 if th > 0 else 0.5) * K @ K
         tip_R = shape.tip_rotation @ dR
+    wrench = None
+    if wrench_noise:
+        base = np.concatenate((shape.info["base_force"], shape.info["base_moment"]))
+        wrench = base + np.concatenate((rng.normal(0.0, wrench_noise[0], 3), rng.normal(0.0, wrench_noise[1], 3)))
     return Measurement(np.asarray(pressures, dtype=float), np.asarray(marker_s, dtype=float), markers, noise,
-                       tip_R, tip_angle_noise or 0.01,
+                       tip_R, tip_angle_noise or 0.01, wrench, tuple(wrench_noise or (0.02, 5e-4)),
                        truth={"force": f_base, "s": float(s), "quarter": quarter_of(s, robot.length),
                               "exact_markers": exact, "sections": sections, "frame": frame})

@@ -23,8 +23,8 @@ Loads given in node frames ("local", e.g. a contact force parametrised in the bo
 nothing more. Loads given in the base frame (weight, a force from a fixed indenter) need the node
 orientations, which a tip-to-base recursion only knows relative to the tip; the tip orientation is
 then an unknown rotation vector ``omega``: every base-frame load is expressed through
-``R(omega)`` and the recursion returns ``g(omega)``, which vanishes when the chained section
-rotations bring the base back to the identity. :class:`Kernel` solves g = 0 by Newton's method
+``R(omega)`` and the recursion returns ``g(omega)`` (the rotation vector of the mismatch), which
+vanishes when the chained section rotations bring the base back to the identity. :class:`Kernel` solves g = 0 by Newton's method
 with the exact 3x3 Jacobian (CasADi AD); the chain from the base then gives the shape.
 
 The paper writes beta in the denominator of eq. (22); the form factor multiplies the shear
@@ -49,7 +49,7 @@ from robots.models.pneumatic.laws import ChamberLaw
 from robots.models.pneumatic.section import SectionConstants
 
 NEWTON_STEPS = 4       # per section and chamber, from the pressure-only stretch (Hooke needs none)
-OMEGA_TOL = 1e-13      # |g| at which the tip orientation counts as solved
+OMEGA_TOL = 1e-12      # |g| (rad) at which the tip orientation counts as solved
 OMEGA_MAX_ITER = 30
 
 
@@ -65,6 +65,18 @@ def _arc_coefficients(t2):
     A = ca.if_else(small, 1.0 - t2 / 6.0, ca.sin(t) / t)
     B = ca.if_else(small, 0.5 - t2 / 24.0, 2.0 * ca.sin(t / 2.0) ** 2 / t2s)
     return A, B
+
+
+def rotation_log_sx(A):
+    """Rotation vector of a rotation matrix (CasADi), smooth near the identity and well behaved
+    up to 180 deg; the residual of the tip-orientation equation (vee(skew(A)) would flatten out
+    at 90 deg and stall Newton on large bends)."""
+    v = 0.5 * ca.vertcat(A[2, 1] - A[1, 2], A[0, 2] - A[2, 0], A[1, 0] - A[0, 1])
+    c = 0.5 * (A[0, 0] + A[1, 1] + A[2, 2] - 1.0)
+    s2 = ca.dot(v, v)
+    small = ca.logic_and(s2 < 1e-16, c > 0)
+    s = ca.sqrt(ca.if_else(small, 1.0, s2))
+    return ca.if_else(small, v * (1.0 + s2 / 6.0), ca.atan2(s, c) / s * v)
 
 
 def rodrigues(w):
@@ -225,8 +237,7 @@ def build_functions(sc: SectionConstants, law: ChamberLaw, layout: Layout) -> tu
                         ca.DM(np.eye(3).reshape(9, 1)))
         Xs, Ys = acc(X0, s_prox, ca.repmat(zz, 1, n), ca.repmat(RtM, 1, n))
         Q0 = Xs[6:15, n - 1]
-        A0 = ca.mtimes(ca.reshape(RtM, 3, 3), ca.reshape(Q0, 3, 3))
-        g = 0.5 * ca.vertcat(A0[2, 1] - A0[1, 2], A0[0, 2] - A0[2, 0], A0[1, 0] - A0[0, 1])
+        g = rotation_log_sx(ca.mtimes(ca.reshape(RtM, 3, 3), ca.reshape(Q0, 3, 3)))
         return g, Q0, X0, Ys
 
     g_, Q0_, _, _ = tip_to_base(zM, omM)
@@ -420,19 +431,32 @@ class Kernel:
         self.stats["continuation"] = steps
         return ok and k == steps
 
+    def _fd_jacobian(self, g: np.ndarray) -> np.ndarray:
+        """dg/domega by forward differences at the current omega: three tip-to-base passes, about
+        three times cheaper than CasADi's forward derivatives through the section map."""
+        z, om = self.z, self.isl["om"]
+        base = z[om].copy()
+        J = np.empty((3, 3))
+        h = 1e-7
+        for k in range(3):
+            z[om] = base
+            z[om.start + k] += h
+            self._eval_g()
+            J[:, k] = (self.gy[0:3] - g) / h
+        z[om] = base
+        self.stats["jacobians"] += 1
+        return J
+
     def _newton(self, omega0: np.ndarray, J0: np.ndarray | None, max_iter: int = OMEGA_MAX_ITER) -> bool:
-        """Newton on g(omega) = 0, reusing the Jacobian while the residual at least halves per step
-        (chord steps cost one tip-to-base pass, a fresh Jacobian about three). True on success; the
-        solution stays in the input buffer and in ``omega_last``."""
+        """Broyden's method on g(omega) = 0 from a finite-difference Jacobian (or ``J0``): one
+        tip-to-base pass per iteration; the Jacobian is rebuilt when a step fails to reduce the
+        residual, then the step is backtracked. True on success; the solution stays in the input
+        buffer and in ``omega_last``."""
         z, om = self.z, self.isl["om"]
         z[om] = omega0
-        if J0 is None:
-            self._eval_gj()
-            g, J, fresh = self.gjy[0:3].copy(), self.gjy[3:12].reshape(3, 3, order="F").copy(), True
-            self.stats["jacobians"] += 1
-        else:
-            self._eval_g()
-            g, J, fresh = self.gy[0:3].copy(), J0, False
+        self._eval_g()
+        g = self.gy[0:3].copy()
+        J, fresh = (self._fd_jacobian(g), True) if J0 is None else (J0.copy(), False)
         gn = float(np.linalg.norm(g))
         it = 0
         while gn > OMEGA_TOL and it < max_iter and np.isfinite(gn):
@@ -440,33 +464,31 @@ class Kernel:
             try:
                 step = np.linalg.solve(J, g)
             except np.linalg.LinAlgError:
-                step = g
+                step = np.linalg.lstsq(J, g, rcond=None)[0]
             base = z[om].copy()
-            z[om] = base - step
-            self._eval_g()
-            new = float(np.linalg.norm(self.gy[0:3]))
-            if new <= max(OMEGA_TOL, 0.5 * gn) or (fresh and new < gn):
-                g, gn, fresh = self.gy[0:3].copy(), new, False
-                continue
-            if not fresh:   # the old Jacobian no longer helps: refresh it here and retry
-                z[om] = base
-                self._eval_gj()
-                self.stats["jacobians"] += 1
-                g, J, fresh = self.gjy[0:3].copy(), self.gjy[3:12].reshape(3, 3, order="F").copy(), True
-                gn = float(np.linalg.norm(g))
-                continue
-            t = 0.5        # fresh Jacobian and still no decrease: backtrack along the step
-            while t > 1e-4:
+            t = 1.0
+            while True:
                 z[om] = base - t * step
                 self._eval_g()
-                new = float(np.linalg.norm(self.gy[0:3]))
-                if new < gn:
+                g_new = self.gy[0:3].copy()
+                new = float(np.linalg.norm(g_new))
+                if new < gn or t < 1e-4:
                     break
+                if not fresh:        # a stale Jacobian: rebuild it here before shortening the step
+                    z[om] = base
+                    J, fresh = self._fd_jacobian(g), True
+                    try:
+                        step = np.linalg.solve(J, g)
+                    except np.linalg.LinAlgError:
+                        step = np.linalg.lstsq(J, g, rcond=None)[0]
+                    continue
                 t *= 0.5
             if not new < gn:
                 z[om] = base
                 break
-            g, gn, fresh = self.gy[0:3].copy(), new, False
+            d = z[om] - base
+            J = J + np.outer(g_new - g - J @ d, d) / float(d @ d)   # Broyden's good update
+            g, gn, fresh = g_new, new, False
         self.stats["newton_iterations"] += it
         if not gn <= 1e-10:
             return False

@@ -28,6 +28,11 @@ def _rot(w: np.ndarray) -> np.ndarray:
     return np.eye(3) + math.sin(t) / t * K + (1.0 - math.cos(t)) / t**2 * K @ K
 
 
+def _cross(a, b) -> np.ndarray:
+    """3-vector cross product (np.cross is slow for single vectors)."""
+    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+
+
 def _hat(s: float, si: float, h: float) -> float:
     return max(0.0, 1.0 - abs(s - si) / h)
 
@@ -60,6 +65,8 @@ class LoopModel:
         self.sc, self.law, self.n = sc, law, n
 
     def _stretch(self, sigma: np.ndarray, E: float) -> np.ndarray:
+        if self.law.name == "hooke":        # eq. (4) in closed form, as anyone would write it
+            return 1.0 + sigma / E
         return self.law.stretch(sigma, E)
 
     def sweep(self, p, E, nu, base, local, omega):
@@ -76,13 +83,13 @@ class LoopModel:
         M = local[n, 3:] + Q.T @ Rtip.T @ base[n, 3:]
         T = [None] * n
         wrench = [None] * (n + 1)
-        wrench[n] = np.r_[F, M]
+        wrench[n] = np.concatenate((F, M))
         extra = [None] * n
         for i in range(n - 1, -1, -1):
             sigma = sc.stress_factor * p + F[2] / sc.area
             lam = self._stretch(sigma, E)
             ds = xi0 * float(sc.weights @ lam)
-            Mt = M + np.cross([0.0, 0.0, ds / 2.0], F) + m_act
+            Mt = M + _cross((0.0, 0.0, ds / 2.0), F) + m_act
             kxy = kb_inv @ Mt[:2]
             w = np.array([kxy[0] * ds, kxy[1] * ds, 0.0])
             theta = math.hypot(w[0], w[1])
@@ -102,15 +109,15 @@ class LoopModel:
             Ti = Tb @ Tsh @ Ttor
             R, r = Ti[:3, :3], Ti[:3, 3]
             F = R @ F
-            M = R @ M + np.cross(r, F)
+            M = R @ M + _cross(r, F)
             Q = Q @ R.T
             F = F + local[i, :3] + Q.T @ Rtip.T @ base[i, :3]
             M = M + local[i, 3:] + Q.T @ Rtip.T @ base[i, 3:]
             T[i] = Ti
-            wrench[i] = np.r_[F, M]
+            wrench[i] = np.concatenate((F, M))
             extra[i] = (kxy, alpha / xi0, ds, lam)
-        A0 = Rtip @ Q
-        g = 0.5 * np.array([A0[2, 1] - A0[1, 2], A0[0, 2] - A0[2, 0], A0[1, 0] - A0[0, 1]])
+        from robots.models.pneumatic.kernel import rotation_log
+        g = rotation_log(Rtip @ Q)
         return T, wrench, extra, g, Q, m_act
 
     def forward(self, p, E, nu, PB=(), PL=(), DB=(), tol: float = 1e-13, max_iter: int = 50) -> dict:
@@ -119,12 +126,13 @@ class LoopModel:
         base, local = node_loads(n, sc.length, PB, PL, DB)
         omega = np.zeros(3)
         if np.any(base):
-            T, _, _, g, Q, _ = self.sweep(p, E, nu, base, local, omega)
             from robots.models.pneumatic.kernel import rotation_log
+            T, _, _, g, Q, _ = self.sweep(p, E, nu, base, local, omega)
             omega = rotation_log(Q.T)
             for _ in range(max_iter):
                 T, wrench, extra, g, Q, m_act = self.sweep(p, E, nu, base, local, omega)
-                if np.linalg.norm(g) <= tol:
+                gn = float(np.linalg.norm(g))
+                if gn <= tol:
                     break
                 J = np.zeros((3, 3))
                 h = 1e-7
@@ -132,7 +140,13 @@ class LoopModel:
                     d = omega.copy()
                     d[k] += h
                     J[:, k] = (self.sweep(p, E, nu, base, local, d)[3] - g) / h
-                omega = omega - np.linalg.solve(J, g)
+                step = np.linalg.lstsq(J, g, rcond=None)[0]
+                t = 1.0
+                while t > 1e-4:   # backtrack until the residual decreases
+                    if np.linalg.norm(self.sweep(p, E, nu, base, local, omega - t * step)[3]) < gn:
+                        break
+                    t *= 0.5
+                omega = omega - t * step
             else:
                 raise ModelInputError("loop model: tip orientation did not converge")
         T, wrench, extra, g, Q, m_act = self.sweep(p, E, nu, base, local, omega)
@@ -150,5 +164,5 @@ class LoopModel:
             moments.append(Tk[:3, :3] @ (wrench[i + 1][3:] + m_act))
         return {"positions": np.array(pos), "rotations": np.array(rot), "forces": np.array(forces),
                 "moments": np.array(moments),
-                "curvature": np.array([np.r_[e[0], e[1]] for e in extra]),
+                "curvature": np.array([[*e[0], e[1]] for e in extra]),
                 "ds": np.array([e[2] for e in extra]), "stretch": np.array([e[3] for e in extra]), "g": g}

@@ -159,7 +159,8 @@ class PneumaticModel(Model):
         info = {
             "model": "pneumatic", "law": self.law.name, "sections": n, "stretch": out["stretch"],
             "curvature": out["curvature"], "arc_length": arc, "base_force": out["forces"][0],
-            "base_moment": out["moments"][0], "newton_iterations": k.stats["newton_iterations"],
+            "base_moment": out["moments"][0] - self.sc.actuation_moment(u),
+            "newton_iterations": k.stats["newton_iterations"],
             "compiled": k.compiled,
         }
         return Shape(s, out["positions"], out["rotations"], out["forces"], out["moments"], info)
@@ -178,10 +179,12 @@ class PneumaticModel(Model):
             raise LawRangeError(f"{self.robot.name}: a section is compressed to zero length; reduce the axial load")
 
     def points(self, u: Any, s: np.ndarray, *, local_loads: Sequence[LocalLoad] | None = None,
-               loads: Loads | None = None, params: dict | None = None) -> tuple[np.ndarray, np.ndarray]:
-        """(positions at material arc lengths ``s``, tip rotation) without building a Shape: the
-        inner loop of force estimation and calibration. Linear between nodes (< 1 um at 100
-        sections)."""
+               loads: Loads | None = None, params: dict | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(positions at material arc lengths ``s``, tip rotation, base wrench) without building a
+        Shape: the inner loop of force estimation and calibration. Positions are linear between
+        nodes (< 1 um at 100 sections). The base wrench (6,) is the resultant of the external loads
+        (force, moment about the base origin, base frame): what a force/torque sensor under the
+        base reads, with the opposite sign."""
         k, y = self._evaluate(np.asarray(u, dtype=float), loads, local_loads, params)
         if self.law.name != "hooke" and y[k.osl["res"]][0] > 1e-8:
             self._check(k.unpack(y))
@@ -190,7 +193,9 @@ class PneumaticModel(Model):
         i = np.minimum(np.floor(x).astype(int), self.sections - 1)
         w = (x - i)[:, None]
         tip_R = y[k.osl["rot"]][-9:].reshape(3, 3).T
-        return (1.0 - w) * pos[i] + w * pos[i + 1], tip_R
+        f0 = y[k.osl["force"]][0:3]
+        m0 = y[k.osl["moment"]][0:3] - self.sc.actuation_moment(u)
+        return (1.0 - w) * pos[i] + w * pos[i + 1], tip_R, np.concatenate((f0, m0))
 
     def rest_actuation(self) -> np.ndarray:
         return np.zeros(self.sc.n_chambers)
@@ -198,21 +203,28 @@ class PneumaticModel(Model):
     # -- inverse ------------------------------------------------------------------------------
     def inverse(self, target: TipTarget, guess: Any = None, loads: Loads | None = None, tol: float = 1e-6,
                 params: dict | None = None, **options: Any) -> InverseResult:
-        """Tip position -> chamber pressures within [0, p_max] (bounded least squares from a few
-        starts). ``ok`` when the tip is within ``tol`` (m) of the target on the constrained axes,
+        """Tip position (and optionally tip direction) -> chamber pressures within [0, p_max]
+        (bounded least squares from a few starts). ``ok`` when the tip is within ``tol`` (m) of the
+        target on the constrained axes (and the tangent within tol / L rad of a demanded direction),
         else ``unreachable`` with the closest pressures found."""
         lo, hi = self.actuator_bounds()
         axes = target.constrained_axes
         w = np.ones(3) if target.weights is None else np.asarray(target.weights, dtype=float)
         scale = hi - lo
 
+        direction = getattr(target, "direction", None)
+        size = len(axes) + (3 if direction is not None else 0)
+
         def residual(x):
             u = lo + scale * x
             try:
-                tip = self.tip(u, loads=loads, params=params)
+                if direction is None:
+                    return (w * (self.tip(u, loads=loads, params=params) - target.position))[axes] / self.length
+                shape = self.forward(u, loads=loads, params=params)
             except LawRangeError:
-                return np.full(len(axes), 1.0)
-            return (w * (tip - target.position))[axes] / self.length
+                return np.full(size, 1.0)
+            r = (w * (shape.tip_position - target.position))[axes] / self.length
+            return np.concatenate((r, shape.tip_tangent - direction))
 
         starts = self._inverse_starts(target, guess)
         best, evaluations = None, 0
@@ -224,13 +236,14 @@ class PneumaticModel(Model):
                 best = sol
             if np.sqrt(2 * best.cost) * self.length <= 0.1 * tol:
                 break
-        u = lo + scale * best.x
+        u = lo + scale * np.where(best.x < 1e-9, 0.0, best.x)   # bounded-solver residue at the limits
         shape = self.forward(u, loads=loads, params=params)
-        err = target.error(shape.tip_position)
-        status = "ok" if err <= tol else "unreachable"
+        err = target.error(shape.tip_position) if axes else 0.0
+        angle = target.direction_error(shape.tip_tangent) if direction is not None else 0.0
+        status = "ok" if err <= tol and angle <= tol / self.length else "unreachable"
         message = "" if status == "ok" else (
-            f"target is {err * 1e3:.3g} mm from the closest tip reachable with pressures in "
-            f"[0, {hi.max():.4g}] Pa")
+            f"target is {err * 1e3:.3g} mm and {np.degrees(angle):.3g} deg from the closest tip reachable with "
+            f"pressures in [0, {hi.max():.4g}] Pa")
         return InverseResult(u, shape, status, err, iterations=evaluations, message=message,
                              stats={"starts": len(starts)})
 
