@@ -22,6 +22,7 @@ _MODULES: dict[str, tuple[str, str]] = {
     "cosserat": ("robots.models.cosserat", "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"),
     "prbm": ("robots.models.prbm", "n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)"),
     "sshape-prbm": ("robots.models.sshape_prbm", "S-shaped printed backbone PRB model with identified pivot stiffness (seed 002)"),
+    "subsegment": ("robots.models.subsegment", "TDQCR subsegment statics: universal joints, coil springs, gravity, capstan friction (seed 004)"),
 }
 _CLASSES: dict[str, Callable[..., Any]] = {}
 

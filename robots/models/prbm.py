@@ -89,12 +89,15 @@ class ChainLoads:
     ``point_forces``: constant world forces on the attached points (gravity, external loads);
     ``body_moments``: constant world moments per body; ``elements``: (ia, ib) point pairs joined
     by a straight two-point element (a tendon segment or an axial spring) whose tension
-    ``element_tension(lengths, directions, points) -> (T, dT/dlength)`` pulls b towards a."""
+    ``element_tension(lengths, directions, points, jacobian) -> (T, dT/dlength[, dT/ddirections])`` pulls b
+    towards a; the optional (E, E, 3) array d T_e / d u_m (or ``(indices, block)`` for a subset of
+    the elements) makes the Jacobian exact for tensions that depend on the element directions
+    (capstan friction)."""
 
     point_forces: np.ndarray
     body_moments: np.ndarray
     elements: tuple[np.ndarray, np.ndarray] | None = None
-    element_tension: Callable[[np.ndarray, np.ndarray, np.ndarray], tuple[np.ndarray, np.ndarray]] | None = None
+    element_tension: Callable[..., tuple] | None = None
 
 
 @dataclass
@@ -187,7 +190,9 @@ class SerialChain:
             d = P[ib] - P[ia]
             ell = np.sqrt(np.einsum("ex,ex->e", d, d))
             u = d / ell[:, None]
-            T, dTdl = loads.element_tension(ell, u, P)
+            out = loads.element_tension(ell, u, P, jacobian)
+            T, dTdl = out[0], out[1]
+            dT_du = out[2] if len(out) > 2 else None      # (E, E, 3): d T_e / d u_m (e.g. friction)
             np.add.at(F, ib, -T[:, None] * u)
             np.add.at(F, ia, T[:, None] * u)
         nb = self.B + 1
@@ -228,6 +233,10 @@ class SerialChain:
             D2 = D.transpose(1, 0, 2).reshape(self.n, -1)
             H += (D2 * np.repeat(w, 3)[None, :]) @ D2.T
             H += (g.T * (dTdl - w)) @ g
+            if dT_du is not None:       # tensions that depend on element directions: + g_e (dT_e/dq)^T
+                sub, G = dT_du if isinstance(dT_du, tuple) else (np.arange(ell.size), dT_du)
+                du_dq = (D[sub] - u[sub, None, :] * g[sub, :, None]) / ell[sub, None, None]
+                H += g[sub].T @ np.einsum("emx,mnx->en", G, du_dq)
         J = H
         J[np.diag_indices(self.n)] += stiffness
         return ChainState(r, J, kin, g, ell, T)
@@ -549,7 +558,7 @@ class PRBModel(Model):
                         self._add_point_load(F, M, 0.5 * (lo + hi), f * (hi - lo), m * (hi - lo))
         tension = np.asarray(u, dtype=float)
 
-        def element_tension(ell, direction, P):
+        def element_tension(ell, direction, P, jacobian=True):
             return tension[self.element_tendon], np.zeros_like(ell)
 
         return ChainLoads(F, M, self.elements, element_tension)

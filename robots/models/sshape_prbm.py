@@ -176,7 +176,7 @@ class SShapePRBModel(Model):
                         F[self.station_point[i]] += np.asarray(dl.force) * (hi - lo)
                         M[i] += np.asarray(dl.moment) * (hi - lo)
         tension = np.asarray(u, dtype=float)
-        return ChainLoads(F, M, self.elements, lambda ell, d, P: (tension[self.element_tendon], np.zeros_like(ell)))
+        return ChainLoads(F, M, self.elements, lambda ell, d, P, jac=True: (tension[self.element_tendon], np.zeros_like(ell)))
 
     def _equilibrium(self, u, loads=None, params=None, guess=None, warm: bool = True):
         u = self.check_actuation(u, what="tension")
