@@ -88,13 +88,14 @@ def _bound_report(model, u: np.ndarray, limits: ChannelLimits) -> list[str]:
 
 
 def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits: ChannelLimits,
-                     progress=None, displacement=None) -> tuple[np.ndarray, np.ndarray | None]:
-    """Inverse solutions at every path point, each warm-started from the previous one, and
-    ``displacement(u)`` (optional) evaluated right after each solve, while the model's warm state
-    is exactly that solution."""
+                     progress=None, displacement=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+    """Inverse solutions at every path point, each warm-started from the previous one:
+    (actuation, displacement or None, model tip) per point. ``displacement(u)`` (optional) is
+    evaluated right after each solve, while the model's warm state is exactly that solution."""
     progress = progress or null_progress()
     q = np.zeros((len(points), model.n_actuators))
     disp = np.zeros_like(q) if displacement else None
+    tips = np.zeros((len(points), 3))
     guess = None
     kwargs = {"bounds": (limits.lower, limits.upper)} if model.actuation == "tension" else {}
     for k, point in enumerate(points):
@@ -115,11 +116,12 @@ def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits
                 details={"constraint": constraint, "where": {"u": float(u[k])},
                          "closest": {"reachable_until_u": reach}, "tip_error_m": result.tip_error})
         q[k] = result.actuation
+        tips[k] = result.shape.tip_position
         if displacement:
             disp[k] = displacement(result.actuation)
         guess = result.actuation
         progress.update(1, f"u={u[k]:.2f}")
-    return q, disp
+    return q, disp, tips
 
 
 def check_range(names: list[str], values: np.ndarray, limits: ChannelLimits, u: np.ndarray) -> None:
@@ -152,20 +154,20 @@ def displacement_map(model, robot):
     return displacement
 
 
-def _predict(model, law_q: np.ndarray, path_s: np.ndarray, points: int) -> tuple[np.ndarray, int]:
-    """Model-predicted tip at every sample: forward solves (warm, in order) at ``points`` samples,
-    and between them a cubic spline in the path parameter (the tip is as smooth in s as the path;
-    in time it is not, the time law having piecewise-constant acceleration)."""
-    n = len(path_s)
-    idx = np.unique(np.linspace(0, n - 1, min(n, max(2, points))).round().astype(int))
-    tips = np.array([model.tip(law_q[k]) for k in idx])
-    if idx.size == n:
-        return tips, idx.size
-    s_idx, keep = np.unique(path_s[idx], return_index=True)
-    if s_idx.size < 2:
-        return np.repeat(tips[:1], n, axis=0), idx.size
-    spline = CubicSpline(s_idx, tips[keep], axis=0)
-    return spline(np.clip(path_s, s_idx[0], s_idx[-1])), idx.size
+def _predict(model, law, n: int, u: np.ndarray, waypoint_tips: np.ndarray | None) -> tuple[np.ndarray, int]:
+    """Model-predicted tip at every sample. The commanded values are a function of the path
+    parameter only (q = q(s(t))), so the predicted tip is too: forward solves at the midpoints
+    between waypoints (where interpolation of the actuator path matters), the inverse's own tips at
+    the waypoints, and a cubic spline in s through both, evaluated at every sample's s."""
+    if waypoint_tips is None:  # a model without tip output from its inverse: solve at the waypoints too
+        waypoint_tips = np.array([model.tip(q) for q in law.path_at(u)[:, :n]])
+    mids = 0.5 * (u[:-1] + u[1:])
+    q_mid = law.path_at(mids)[:, :n]
+    mid_tips = np.array([model.tip(q) for q in q_mid])
+    s_all = np.concatenate([u, mids])
+    order = np.argsort(s_all)
+    spline = CubicSpline(s_all[order], np.vstack([waypoint_tips, mid_tips])[order], axis=0)
+    return spline(np.clip(law.s, 0.0, 1.0)), len(mids)
 
 
 def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Trajectory:
@@ -181,7 +183,8 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
 
     t0 = time.perf_counter()
     with factory(len(points), "inverse statics along the path") as progress:
-        q, disp = solve_along_path(model, points, u, path.free_axes, limits, progress, displacement_map(model, robot))
+        q, disp, tips = solve_along_path(model, points, u, path.free_axes, limits, progress,
+                                         displacement_map(model, robot))
     check_range(names, q, limits, u)
     disp_limits = displacement_limits(robot, request) if disp is not None else None
     if disp is not None:
@@ -215,7 +218,10 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
 
     t0 = time.perf_counter()
     planned = path.at(law.s)
-    predicted, solves = _predict(model, tq, law.s, int(request.options.get("prediction_points", 2 * request.waypoints)))
+    if refinement == "none":
+        predicted, solves = _predict(model, law, n, u, tips)
+    else:  # refined commands are no longer a function of s alone: predict every sample
+        predicted, solves = np.array([model.tip(qk) for qk in tq]), len(tq)
     snaps = []
     for t in np.linspace(0.0, law.duration, request.snapshots) if request.snapshots else []:
         k = int(np.argmin(np.abs(law.t - t)))
@@ -244,7 +250,9 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
         meta={"request": request.to_dict(), "timings": timings, "optimal_duration_s": law.optimal_duration,
               "tracking_error_max_m": float(np.max(err)), "tracking_error_rms_m": float(np.sqrt(np.mean(err**2))),
               "min_tension_N": float(tq.min()) if tension else None,
-              "prediction": {"forward_solves": solves, "between": "cubic spline in the path parameter"},
+              "prediction": {"forward_solves": solves, "method": "forward solves between waypoints + inverse "
+                             "tips at waypoints, cubic spline in the path parameter" if refinement == "none"
+                             else "forward solve at every sample"},
               "time_law": {"grid_points": law.grid_points, "refinement": refinement}},
     )
 

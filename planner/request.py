@@ -10,7 +10,7 @@ from planner.errors import RequestError
 
 REQUEST_FORMAT = "crp-plan-request/1"
 DEFAULT_MODEL = "cosserat"
-OPTION_KEYS = {"refine": ("none", "dynamics"), "prediction_points": None}
+OPTION_KEYS = {"refine": ("none", "dynamics")}
 LIMIT_KEYS = ("min_tension", "max_tension", "max_tension_rate", "max_velocity", "max_acceleration",
               "max_displacement", "min_displacement")
 
@@ -94,9 +94,6 @@ class PlanRequest:
             allowed = OPTION_KEYS[key]
             if allowed is not None and value not in allowed:
                 raise RequestError(f"options.{key}: got {value!r}, expected one of {', '.join(allowed)}")
-            if key == "prediction_points" and (not isinstance(value, int) or isinstance(value, bool)
-                                               or not 2 <= value <= 100000):
-                raise RequestError(f"options.prediction_points: got {value!r}, expected an integer in [2, 100000]")
         return cls(robot=robot, path=path, model=model, duration=duration, rate=rate, waypoints=waypoints,
                    limits=dict(limits), model_options=dict(options), snapshots=snapshots, options=dict(plan_options))
 

@@ -42,6 +42,12 @@ class TimeLaw:
     duration: float
     optimal_duration: float
     grid_points: int
+    path: object = None  # the geometric path q(s) (callable), to evaluate between samples
+
+    def path_at(self, s) -> np.ndarray:
+        """The coordinates on the geometric path at path parameters ``s`` (no time law)."""
+        n = self.q.shape[1]
+        return np.asarray(self.path(np.asarray(s, dtype=float)))[..., :n]
 
     @property
     def rate(self) -> float:
@@ -149,6 +155,7 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
                     constraint="duration", where="whole path", closest={"duration_s": optimal})
             traj = _match_duration(path, vlim, alim, gridpoints, duration, optimal, traj)
         law = _sample(traj, duration or optimal, rate, n, optimal, points)
+        law.path = path
         violation = _worst_violation(law, vlim, alim, lower, upper)
         if violation is None or violation[0] <= tolerance:
             return law

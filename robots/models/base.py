@@ -69,16 +69,32 @@ class ParamSpec:
 
 @dataclass
 class TipTarget:
-    """A desired tip position. Axes listed in ``free_axes`` (0=x, 1=y, 2=z) are left to the model,
-    e.g. seed 001 demands (x, y) and leaves z free. ``weights`` turn the exact target into a
-    weighted least-squares objective where the robot cannot reach it exactly."""
+    """A desired tip position and, optionally, tip direction. Axes listed in ``free_axes`` (0=x,
+    1=y, 2=z) are left to the model, e.g. seed 001 demands (x, y) and leaves z free; all three free
+    with a ``direction`` demands the tip tangent only (pitch and bending plane, seed 000).
+    ``weights`` turn the exact target into a weighted least-squares objective where the robot
+    cannot reach it exactly."""
 
     position: np.ndarray
     free_axes: tuple[int, ...] = ()
     weights: np.ndarray | None = None
+    direction: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         self.position = np.asarray(self.position, dtype=float).reshape(3)
+        if self.direction is not None:
+            d = np.asarray(self.direction, dtype=float).reshape(3)
+            norm = float(np.linalg.norm(d))
+            if not np.isfinite(norm) or norm == 0.0:
+                raise ValueError(f"tip direction {d.tolist()} must be a non-zero finite vector")
+            self.direction = d / norm
+
+    def direction_error(self, tangent: np.ndarray) -> float:
+        """Angle (rad) between the tip tangent and the demanded direction (0 without one)."""
+        if self.direction is None:
+            return 0.0
+        c = float(np.clip(np.dot(np.asarray(tangent) / np.linalg.norm(tangent), self.direction), -1.0, 1.0))
+        return float(np.arccos(c))
 
     @property
     def constrained_axes(self) -> list[int]:

@@ -197,6 +197,10 @@ class RodProblem:
         self.quad = scheme.quadrature_weights()
         self._shooting_parts = (lambda k: self._interval_params(p, k), lambda k, y: self._jump(p, k, y),
                                 lambda y0, yL: self._bc(p, y0, yL))
+        # the tip tangent R(h_tip) e3 and its derivative, for direction targets
+        from robots.models.cosserat_equations import quat_to_rot
+        tangent = quat_to_rot(self.tr.end_state(w)[3:7])[:, 2]
+        self.tip_tangent = BufferedFunction(ca.Function("tip_tangent", [w], [tangent, ca.densify(ca.jacobian(tangent, w))]))
 
     def shooting_problem(self, p: np.ndarray, tensions: np.ndarray):
         """The same equations as a :class:`solvers.shooting.ShootingProblem` (numeric), for the
@@ -656,6 +660,20 @@ class CosseratModel(Model):
             sol.exact_lu = lu = prob.newton.factor_at(prob.newton.evaluate(sol.w, sol.p)[1])
         return -lu.solve(rhs)
 
+    @staticmethod
+    def _with_direction_rows(prob, w, w_newton, S, target: TipTarget, A, b):
+        """Append the linearised tip-direction constraint: the tangent's components along two axes
+        orthogonal to the demanded direction must vanish (two equations, dimensionless)."""
+        t, dt_dw = prob.tip_tangent(w)
+        t, dt_dw = t.copy(), dt_dw.reshape(w.size, 3).T.copy()
+        d = target.direction
+        e1 = np.cross(d, [1.0, 0.0, 0.0] if abs(d[0]) < 0.9 else [0.0, 1.0, 0.0])
+        e1 /= np.linalg.norm(e1)
+        e2 = np.cross(d, e1)
+        P = np.vstack([e1, e2])
+        t_lin = t + dt_dw @ w_newton
+        return np.vstack([A, P @ dt_dw @ S]), np.concatenate([b, -P @ t_lin])
+
     def tip_jacobian(self, u, **options) -> np.ndarray:
         prob, sol = self.solve(u, **{k: v for k, v in options.items() if k in ("loads", "gravity", "params")})
         return prob.L * prob.E @ self.sensitivity(prob, sol)
@@ -679,7 +697,7 @@ class CosseratModel(Model):
         u = np.clip(np.asarray(guess, dtype=float) if guess is not None else self.rest_actuation(), lo, hi)
         axes = target.constrained_axes
         weights = np.ones(3) if target.weights is None else np.asarray(target.weights, dtype=float)
-        span = hi - lo
+        span = np.maximum(hi - lo, 1e-9 * np.maximum(np.abs(hi), 1.0))  # fixed tendons: lo == hi
         L = self.robot.length
         t0 = time.perf_counter()
         # start on the equilibrium manifold at the initial actuation (warm from the last solve)
@@ -704,6 +722,8 @@ class CosseratModel(Model):
             err_vec = (target.position - tip_lin)[axes] * weights[axes]
             A = A_full[axes] * weights[axes, None] / L
             b = err_vec / L
+            if target.direction is not None:
+                A, b = self._with_direction_rows(prob, w, w_newton, S, target, A, b)
             trust = 0.25 * span
             step_lo, step_hi = np.maximum(lo - u, -trust), np.minimum(hi - u, trust)
             du, feasible = equality_bounded_qp(1.0 / span**2, lo - u, A, b, step_lo, step_hi)
@@ -723,6 +743,8 @@ class CosseratModel(Model):
                 G_new = newton.residual(w, p)
             tip = L * prob.E @ w
             err = float(np.linalg.norm((target.position - tip)[axes] * weights[axes]))
+            if target.direction is not None:
+                err += L * target.direction_error(prob.tip_tangent(w)[0])
             step = float(np.max(np.abs(du) / span))
             # the step is quadratically accurate: once the tip is met and the last step was small,
             # a further step would change the effort by O(step^2) only
@@ -738,7 +760,7 @@ class CosseratModel(Model):
         prob, sol = self.solve(u, loads, gravity, params)
         shape = prob.shape(sol)
         tip = shape.tip_position
-        err = target.error(tip)
+        err = target.error(tip) + L * target.direction_error(shape.tip_tangent)
         status = "ok" if err <= max(tol, 10 * tol) else "unreachable"
         msg = "" if status == "ok" else (
             f"closest reachable tip is {err * 1e3:.3g} mm from the target within "
