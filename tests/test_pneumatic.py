@@ -352,3 +352,13 @@ def test_inverse_tip_direction_only(model):
     res = model.inverse(TipTarget(np.zeros(3), free_axes=(0, 1, 2), direction=tangent))
     assert res.status == "ok", res.message
     assert np.degrees(np.arccos(np.clip(res.shape.tip_tangent @ tangent, -1, 1))) < 1e-3
+
+
+def test_threads_sharing_a_kernel_get_their_own_answers(robot):
+    from concurrent.futures import ThreadPoolExecutor
+    m = PneumaticModel(robot)
+    inputs = [np.array([k * 1.0e4, 0.0, (14 - k) * 1.0e4]) for k in range(15)]
+    serial = [m.forward(u, loads=Loads.tip(m.length, (0.1, 0.0, 0.0))).tip_position for u in inputs]
+    with ThreadPoolExecutor(4) as pool:
+        threaded = list(pool.map(lambda u: PneumaticModel(robot).forward(u, loads=Loads.tip(m.length, (0.1, 0.0, 0.0))).tip_position, inputs))
+    np.testing.assert_allclose(np.array(threaded), np.array(serial), atol=1e-12)

@@ -39,6 +39,8 @@ E = 130e3
 SCHEMES = [[0.45, 0, 0], [0, 0.35, 0], [0, 0, 0.45], [0.92, 0, 0], [0, 0.87, 0], [0, 0, 0.91],
            [1.33, 0, 0], [0, 1.38, 0], [0, 0, 1.38], [0.9, 0.9, 0.9]]
 LOCATIONS = ["tip", "quarter 1", "quarter 2", "quarter 3", "quarter 4"]
+LABELS = {"tip": "at the tip", "quarter 1": "in quarter 1 (distal, tip excluded)", "quarter 2": "in quarter 2",
+          "quarter 3": "in quarter 3", "quarter 4": "in quarter 4 (at the base)"}
 MARKER_NOISE = 5e-4
 TIP_ANGLE_NOISE = math.radians(0.3)
 
@@ -214,7 +216,7 @@ def _force_cases(robot, per_location: int, progress_factory, extra: bool) -> tup
     cases = []
     for loc in LOCATIONS:
         r = main[loc]
-        cases.append(case(f"force estimation, loads at the {loc}: mean absolute force error", float(np.mean(r["err"])),
+        cases.append(case(f"force estimation, loads {LABELS[loc]}: mean absolute force error", float(np.mean(r["err"])),
                           "N", 0.05, "lower", group="force estimation", n=len(r["err"]),
                           max_error=float(np.max(r["err"])), mean_cramer_rao_std=float(np.mean(r["crb"])),
                           quarter_correct=float(np.mean(r["ok"]))))

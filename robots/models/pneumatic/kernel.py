@@ -38,6 +38,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+import threading
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -319,7 +320,8 @@ def _compile(functions: list[ca.Function]) -> list[ca.Function] | None:
 class Kernel:
     """The model of one robot, law and section count, bound to numpy buffers for fast calls.
 
-    ``compiled`` is True when the C kernel is in use (else CasADi's virtual machine)."""
+    ``compiled`` is True when the C kernel is in use (else CasADi's virtual machine). The buffers
+    are shared state: hold ``lock`` from :meth:`set_inputs` until the outputs are copied."""
 
     def __init__(self, sc: SectionConstants, law: ChamberLaw, n: int, kb: int = 2, kl: int = 2, kd: int = 2,
                  compile: bool = True) -> None:
@@ -343,6 +345,7 @@ class Kernel:
         self.jacobian_last: np.ndarray | None = None
         self.stats = {"newton_iterations": 0, "jacobians": 0}
         self.has_base_loads = False
+        self.lock = threading.Lock()
 
     def _bind(self, f: ca.Function, arg: np.ndarray, res: np.ndarray):
         buf, ev = f.buffer()

@@ -82,6 +82,7 @@ class PneumaticModel(Model):
         self.compile = compile
         self.length = self.sc.length
         self._s = np.linspace(0.0, self.length, self.sections + 1)
+        self.last_stats: dict = {}
 
     # -- actuators ----------------------------------------------------------------------------
     def actuator_names(self) -> list[str]:
@@ -133,22 +134,28 @@ class PneumaticModel(Model):
             PL.append([s, *f, *mom])
         return PB, PL, DB
 
-    def _evaluate(self, u, loads, local, params, warm_start: bool = True) -> tuple[Kernel, np.ndarray]:
+    def _evaluate(self, u, loads, local, params, warm_start: bool = False) -> tuple[Kernel, np.ndarray]:
+        """Run the kernel; returns it and a copy of its packed output (kernels are shared between
+        models and threads, so the buffers are only touched under the kernel's lock)."""
         E, nu = self._params(params)
         PB, PL, DB = self._load_rows(loads, local)
         k = self.kernel(max(2, len(PB)), max(2, len(PL)), max(2, len(DB)))
         sigma = self.sc.stress_factor * u
         lam0 = self.law.stretch(sigma, E, what=f"{self.robot.name}: chamber wall stress")
-        k.set_inputs(u, lam0, (E, nu), PB, PL, DB)
-        y = k.solve(warm_start=warm_start)
+        with k.lock:
+            k.set_inputs(u, lam0, (E, nu), PB, PL, DB)
+            y = k.solve(warm_start=warm_start).copy()
+            self.last_stats = dict(k.stats)
         return k, y
 
     def forward(self, u: Any, loads: Loads | None = None, params: dict | None = None,
-                local_loads: Sequence[LocalLoad] | None = None, warm_start: bool = True, **options: Any) -> Shape:
+                local_loads: Sequence[LocalLoad] | None = None, warm_start: bool = False, **options: Any) -> Shape:
         """Pressures (Pa) -> shape. ``loads`` are in the base frame (what a fixed force sensor
         measures); ``local_loads`` are (s, force, moment) in the body frame at s (a follower load,
-        used by the force estimator). Raises ModelInputError (LawRangeError) when a chamber's stress
-        passes its law's threshold."""
+        used by the force estimator). ``warm_start`` starts the tip-orientation solve of base-frame
+        loads from the previous call's solution (faster along a sequence of nearby inputs; off by
+        default so that a result never depends on what was computed before). Raises
+        ModelInputError (LawRangeError) when a chamber's stress passes its law's threshold."""
         u = self.check_actuation(u)
         k, y = self._evaluate(u, loads, local_loads, params, warm_start)
         out = k.unpack(y)
@@ -160,14 +167,15 @@ class PneumaticModel(Model):
             "model": "pneumatic", "law": self.law.name, "sections": n, "stretch": out["stretch"],
             "curvature": out["curvature"], "arc_length": arc, "base_force": out["forces"][0],
             "base_moment": out["moments"][0] - self.sc.actuation_moment(u),
-            "newton_iterations": k.stats["newton_iterations"],
+            "newton_iterations": self.last_stats.get("newton_iterations", 0),
             "compiled": k.compiled,
         }
         return Shape(s, out["positions"], out["rotations"], out["forces"], out["moments"], info)
 
     def tip(self, u: Any, **options: Any) -> np.ndarray:
         u = self.check_actuation(u)
-        k, y = self._evaluate(u, options.get("loads"), options.get("local_loads"), options.get("params"))
+        k, y = self._evaluate(u, options.get("loads"), options.get("local_loads"), options.get("params"),
+                              options.get("warm_start", False))
         return y[k.osl["pos"]][-3:].copy()
 
     def _check(self, out: dict) -> None:
@@ -218,9 +226,10 @@ class PneumaticModel(Model):
         def residual(x):
             u = lo + scale * x
             try:
-                if direction is None:
-                    return (w * (self.tip(u, loads=loads, params=params) - target.position))[axes] / self.length
-                shape = self.forward(u, loads=loads, params=params)
+                if direction is None:   # consecutive evaluations are close: warm-start the load solve
+                    tip = self.tip(u, loads=loads, params=params, warm_start=True)
+                    return (w * (tip - target.position))[axes] / self.length
+                shape = self.forward(u, loads=loads, params=params, warm_start=True)
             except LawRangeError:
                 return np.full(size, 1.0)
             r = (w * (shape.tip_position - target.position))[axes] / self.length
