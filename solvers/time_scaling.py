@@ -42,12 +42,14 @@ class TimeLaw:
     duration: float
     optimal_duration: float
     grid_points: int
-    path: object = None  # the geometric path q(s) (callable), to evaluate between samples
+    path: object = None  # the geometric path q(s) (callable, scaled coordinates)
+    scale: np.ndarray | None = None
 
     def path_at(self, s) -> np.ndarray:
         """The coordinates on the geometric path at path parameters ``s`` (no time law)."""
         n = self.q.shape[1]
-        return np.asarray(self.path(np.asarray(s, dtype=float)))[..., :n]
+        values = np.asarray(self.path(np.asarray(s, dtype=float)))[..., :n]
+        return values * self.scale if self.scale is not None else values
 
     @property
     def rate(self) -> float:
@@ -133,15 +135,21 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
     n = q_grid.shape[1]
     names = names or [f"q{i + 1}" for i in range(n)]
     vlim, alim = _limits(vel_limits, n), _limits(acc_limits, n)
+    # toppra's LPs lose the path when coordinates span very different ranges (seen: a 0.7 mm
+    # tendon stroke next to 1e-16 noise found no time law at all): solve in coordinates scaled to
+    # O(1) by their range, with the limits scaled alike, and scale the samples back
+    span = np.ptp(q_grid, axis=0)
+    scale = np.maximum(span, max(float(span.max()), 1e-12) * 1e-6)
+    vlim_s, alim_s = np.minimum(vlim / scale, _BIG), np.minimum(alim / scale, _BIG)
     # the path parameter as an extra coordinate lets one velocity limit cap the path speed
-    aug = np.column_stack([q_grid, grid_s])
-    lo_aug = None if lower is None else np.append(np.broadcast_to(lower, (n,)), -np.inf)
-    hi_aug = None if upper is None else np.append(np.broadcast_to(upper, (n,)), np.inf)
+    aug = np.column_stack([q_grid / scale, grid_s])
+    lo_aug = None if lower is None else np.append(np.broadcast_to(lower, (n,)) / scale, -np.inf)
+    hi_aug = None if upper is None else np.append(np.broadcast_to(upper, (n,)) / scale, np.inf)
     path = BoundedPath(grid_s, aug, lo_aug, hi_aug)
     points = max(200, 2 * len(grid_s))
     for refinement in range(max_refinements + 1):
         gridpoints = np.linspace(grid_s[0], grid_s[-1], points)
-        traj = _solve(path, np.append(vlim, _BIG), np.append(alim, _BIG), gridpoints)
+        traj = _solve(path, np.append(vlim_s, _BIG), np.append(alim_s, _BIG), gridpoints)
         if traj is None:
             raise InfeasibleError(
                 "TOPPRA found no feasible time law: the path needs an actuator rate or acceleration "
@@ -153,9 +161,10 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
                     f"requested duration {duration:.4g} s is shorter than the fastest feasible {optimal:.4g} s "
                     "under the actuator velocity/acceleration limits",
                     constraint="duration", where="whole path", closest={"duration_s": optimal})
-            traj = _match_duration(path, vlim, alim, gridpoints, duration, optimal, traj)
+            traj = _match_duration(path, vlim_s, alim_s, gridpoints, duration, optimal, traj)
         law = _sample(traj, duration or optimal, rate, n, optimal, points)
-        law.path = path
+        law.q, law.qd, law.qdd = law.q * scale, law.qd * scale, law.qdd * scale
+        law.path, law.scale = path, scale
         violation = _worst_violation(law, vlim, alim, lower, upper)
         if violation is None or violation[0] <= tolerance:
             return law

@@ -40,3 +40,14 @@ def test_too_short_duration_reports_fastest():
         time_parametrize(S, Q, V, A, duration=0.5 * fastest)
     assert err.value.constraint == "duration"
     assert err.value.closest["duration_s"] == pytest.approx(fastest, rel=1e-3)
+
+
+def test_coordinates_of_very_different_ranges():
+    # a 0.7 mm stroke beside 1e-16 noise once made toppra find no time law at all
+    s = np.linspace(0.0, 1.0, 101)
+    rng = np.random.default_rng(0)
+    q = np.column_stack([7e-4 * s + 1e-6 * s**2, 1e-16 * rng.normal(size=s.size), -7e-4 * s])
+    law = time_parametrize(s, q, [0.01] * 3, [0.1] * 3)
+    assert law.duration > 0
+    assert np.all(np.abs(law.qd[:, 0]) <= 0.01 * (1 + 1e-6))
+    np.testing.assert_allclose(law.q[-1, 0], q[-1, 0], rtol=1e-9)
