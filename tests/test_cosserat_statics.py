@@ -128,3 +128,15 @@ def test_sorosim_statics_full(shared):
     assert by_name["steel rod: mean position error"]["value"] < 0.05
     # steel's max sits at 0.1005 % on one of 500 shapes (see the closing note): the 99th percentile must hold
     assert result["details"]["steel"]["p99_pct"] < 0.1
+
+
+def test_sqp_inverse_matches_ipopt_nlp(capfd):
+    """The fast SQP and one IPOPT NLP over all unknowns find the same minimum-effort tensions."""
+    robot = load_robot("seed001-tdcr")
+    sqp, nlp = get_model("cosserat", robot), get_model("cosserat", robot)
+    for tip in ([-0.03, 0.05, 0.0], [0.02, -0.01, 0.0]):
+        a = sqp.inverse(TipTarget(tip, free_axes=(2,)))
+        b = nlp.inverse(TipTarget(tip, free_axes=(2,)), method="ipopt")
+        assert a.status == b.status == "ok"
+        np.testing.assert_allclose(a.actuation, b.actuation, atol=1e-6)
+    assert "Ipopt" not in capfd.readouterr().out  # no banner on stdout (it would break --json)

@@ -660,6 +660,63 @@ class CosseratModel(Model):
             sol.exact_lu = lu = prob.newton.factor_at(prob.newton.evaluate(sol.w, sol.p)[1])
         return -lu.solve(rhs)
 
+    def _ipopt_solver(self, prob: RodProblem, axes: tuple[int, ...]):
+        """The inverse-statics NLP of one problem and set of constrained axes, built once."""
+        cache = prob.__dict__.setdefault("_ipopt", {})
+        if axes in cache:
+            return cache[axes]
+        P, L, n_t = prob.P, prob.L, prob.n_t
+        w = ca.SX.sym("w", prob.tr.size)
+        tau = ca.SX.sym("tau", n_t)
+        pfix = ca.SX.sym("pfix", P.size)
+        target = ca.SX.sym("target", 3)
+        lo = ca.SX.sym("lo", n_t)
+        span = ca.SX.sym("span", n_t)
+        a0, a1 = P["act"].start, P["act"].stop
+        p_expr = ca.vertcat(pfix[:a0], tau, pfix[a1:])
+        G = prob.tr.residual(w, p_expr)
+        tip = L * prob.tr.end_state(w)[0:3]
+        g = ca.vertcat(G, (tip[list(axes)] - target[list(axes)]) / L)
+        f = ca.sumsqr((tau - lo) / span)
+        nlp = {"x": ca.vertcat(w, tau), "p": ca.vertcat(pfix, target, lo, span), "f": f, "g": g}
+        opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12, "ipopt.max_iter": 200,
+                "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
+                "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6}
+        cache[axes] = {"solver": ca.nlpsol("inverse_statics", "ipopt", nlp, opts), "lam_g": None, "lam_x": None}
+        return cache[axes]
+
+    def _inverse_ipopt(self, target, guess, loads, gravity, params, lo, hi, tol) -> InverseResult:
+        if target.direction is not None:
+            raise ModelInputError("tip-direction targets are supported by the sqp method only")
+        t0 = time.perf_counter()
+        u = np.clip(np.asarray(guess, dtype=float) if guess is not None else self.rest_actuation(), lo, hi)
+        prob, sol = self.solve(u, loads, gravity, params)
+        axes = tuple(target.constrained_axes)
+        entry = self._ipopt_solver(prob, axes)
+        span = np.maximum(hi - lo, 1e-9 * np.maximum(np.abs(hi), 1.0))
+        n = prob.tr.size
+        args = {"x0": np.concatenate([sol.w, u]), "p": np.concatenate([sol.p, target.position, lo, span]),
+                "lbx": np.concatenate([np.full(n, -np.inf), lo]), "ubx": np.concatenate([np.full(n, np.inf), hi]),
+                "lbg": 0.0, "ubg": 0.0}
+        if entry["lam_g"] is not None:
+            args.update(lam_g0=entry["lam_g"], lam_x0=entry["lam_x"])
+        res = entry["solver"](**args)
+        stats = entry["solver"].stats()
+        entry["lam_g"], entry["lam_x"] = res["lam_g"], res["lam_x"]
+        x = np.array(res["x"]).reshape(-1)
+        u = np.clip(x[n:], lo, hi)
+        prob, sol = self.solve(u, loads, gravity, params, guess=x[:n])
+        shape = prob.shape(sol)
+        err = target.error(shape.tip_position)
+        ok = stats["success"] and err <= max(10 * tol, 1e-8)
+        status = "ok" if ok else ("unreachable" if "Infeasible" in stats["return_status"] else "failed")
+        msg = "" if ok else (f"IPOPT: {stats['return_status']} after {stats['iter_count']} iterations, tip "
+                             f"{err * 1e3:.3g} mm from the target; try method='sqp', which returns the closest "
+                             "reachable solution")
+        shape.info = {"tensions": u.tolist()}
+        return InverseResult(u, shape, status, err, int(stats["iter_count"]), msg,
+                             {"seconds": time.perf_counter() - t0, "ipopt_status": stats["return_status"]})
+
     @staticmethod
     def _with_direction_rows(prob, w, w_newton, S, target: TipTarget, A, b):
         """Append the linearised tip-direction constraint: the tangent's components along two axes
@@ -681,7 +738,7 @@ class CosseratModel(Model):
     # -- inverse ---------------------------------------------------------------------------------
     def inverse(self, target: TipTarget, guess=None, loads: Loads | None = None, gravity=None,
                 params: dict | None = None, tol: float = 1e-9, max_iter: int = 50,
-                effort_weight: float = 1e-6, bounds=None, **options) -> InverseResult:
+                effort_weight: float = 1e-6, bounds=None, method: str = "sqp", **options) -> InverseResult:
         """Tip target -> actuation minimising effort sum((u - u_min)^2) within the actuator bounds.
 
         Reduced-space SQP: each iteration solves the forward statics for the current actuation
@@ -690,10 +747,18 @@ class CosseratModel(Model):
         effort (weighted by ``effort_weight`` relative to one length-squared). When the target is
         outside the reachable set the same problem returns the closest reachable actuation, with
         status ``unreachable`` and the remaining distance. ``bounds`` narrows the description's
-        actuator range for this solve (a plan's own limits)."""
+        actuator range for this solve (a plan's own limits).
+
+        ``method="ipopt"`` solves the same problem as one NLP over all collocation unknowns and the
+        tensions with IPOPT (warm-started from the last solution): the independent reference the
+        SQP is checked against, several times slower."""
         lo, hi = self.actuator_bounds() if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
         if not np.all(np.isfinite(hi)):
             raise ModelInputError(f"{self.robot.name}: inverse statics needs finite actuator maxima")
+        if method == "ipopt":
+            return self._inverse_ipopt(target, guess, loads, gravity, params, lo, hi, tol)
+        if method != "sqp":
+            raise ModelInputError(f"inverse method '{method}' unknown; allowed: sqp, ipopt")
         u = np.clip(np.asarray(guess, dtype=float) if guess is not None else self.rest_actuation(), lo, hi)
         axes = target.constrained_axes
         weights = np.ones(3) if target.weights is None else np.asarray(target.weights, dtype=float)
