@@ -270,6 +270,16 @@ def _single_section_inverse(length: float, target: TipTarget) -> tuple[Arc, floa
         t0 = grid[int(np.argmin([dist(t) for t in grid]))]
         t = minimize_scalar(dist, bounds=(max(0.0, t0 - 0.01), t0 + 0.01), method="bounded",
                             options={"xatol": 1e-14}).x
+        # polish with Gauss-Newton on the residual (rho - rho_target, height - z): a scalar search
+        # on the squared distance stalls at ~1e-8 in t, i.e. nm at the tip
+        for _ in range(8):
+            r = np.array([rho(t) - rho_target, height(t) - z])
+            h = 1e-7 * max(1.0, t)
+            d = np.array([(rho(t + h) - rho(t - h)) / (2 * h), (height(t + h) - height(t - h)) / (2 * h)])
+            step = float(d @ r / (d @ d))
+            t = max(0.0, t - step)
+            if abs(step) < 1e-15:
+                break
     arc = Arc.from_angles(t, phi, length)
     tip = arc_pose(arc, 1.0)[0]
     return arc, target.error(tip)
