@@ -1,0 +1,450 @@
+"""Inverse dynamics of tip trajectories: a demanded tip path over time -> tendon tensions.
+
+Two modes, both on the Cosserat dynamics of :mod:`robots.models.cosserat_dynamics`:
+
+- ``per-step`` (seed 001, section 4): at every time step the tip constraint joins the step's
+  boundary-value problem and the tensions are solved for together with the rod (a full-space SQP
+  whose tension step is a small exact QP: least effort when tendons are redundant). Tension
+  bounds always hold; a rate limit narrows each step's bounds to |tension - previous| <= rate dt.
+  Fast (chord steps reuse one factorisation over many time steps), but greedy: a rate limit can
+  only be met after the fact.
+- ``horizon``: one optimisation over the whole horizon in the tensions of every step,
+  min  rho * sum |tip error|^2 + smoothness * sum |second difference of tension|^2 + effort,
+  s.t. bounds and |d tension / dt| <= rate at every step, solved by Gauss-Newton on the simulated
+  tracking error: each iteration simulates the current tensions with the forward dynamics,
+  linearises every step's tip in its own tensions (the instantaneous sensitivity, history held),
+  and solves the resulting sparse QP over the horizon with IPOPT (CasADi). It starts from the
+  per-step solution, so it only has to trade where limits or smoothness ask for it.
+
+``inverse_dynamics(model_or_robot, times, tip_targets, limits, mode)`` is the entry point; the
+planning pipeline calls it as an optional refinement. Targets are (N, 3) in the base frame with
+NaN on free axes (seed 001 leaves the axis along the backbone free). :func:`verify` replays a plan
+with the forward model at a finer time step: the independent check of every plan.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from planner.errors import PlanningError, RequestError
+from robots.models.cosserat_dynamics import CosseratDynamics, DynamicState
+from robots.models.base import TipTarget
+
+MODES = ("per-step", "horizon")
+_CACHE: dict[tuple, CosseratDynamics] = {}
+
+
+@dataclass
+class TensionLimits:
+    """Per-tendon tension range (N) and optional rate limit (N/s; None = unlimited)."""
+
+    min_tension: np.ndarray
+    max_tension: np.ndarray
+    max_rate: np.ndarray | None = None
+
+    @classmethod
+    def of(cls, robot, min_tension=None, max_tension=None, max_rate="description") -> "TensionLimits":
+        """The description's limits, each optionally overridden (scalar or per tendon)."""
+        lo, hi = robot.tension_bounds()
+        n = robot.n_tendons
+        lo = np.broadcast_to(np.asarray(lo if min_tension is None else min_tension, float), (n,)).copy()
+        hi = np.broadcast_to(np.asarray(hi if max_tension is None else max_tension, float), (n,)).copy()
+        if isinstance(max_rate, str) and max_rate == "description":
+            rates = [t.max_tension_rate for t in robot.tendons]
+            rate = None if any(r is None for r in rates) else np.array(rates, float)
+        elif max_rate is None:
+            rate = None
+        else:
+            rate = np.broadcast_to(np.asarray(max_rate, float), (n,)).copy()
+        out = cls(lo, hi, rate)
+        out.check(robot)
+        return out
+
+    def check(self, robot) -> None:
+        names = robot.tendon_names()
+        r_lo, r_hi = robot.tension_bounds()
+        for i, name in enumerate(names):
+            lo, hi = float(self.min_tension[i]), float(self.max_tension[i])
+            if not (math.isfinite(lo) and math.isfinite(hi)) or lo < r_lo[i] - 1e-12 or hi > r_hi[i] + 1e-12 or lo > hi:
+                raise RequestError(f"limits for {name}: [{lo:g}, {hi:g}] N must lie within the description's "
+                                   f"[{r_lo[i]:g}, {r_hi[i]:g}] N with min <= max")
+            if self.max_rate is not None and not (math.isfinite(self.max_rate[i]) and self.max_rate[i] > 0):
+                raise RequestError(f"limits for {name}: max_rate is {self.max_rate[i]!r} N/s, must be a positive number")
+
+
+@dataclass
+class InverseDynamicsResult:
+    """A tension plan and what the model predicts for it (all arrays per time sample)."""
+
+    mode: str
+    times: np.ndarray          # (N,) s
+    targets: np.ndarray        # (N, 3) m, NaN on free axes
+    tensions: np.ndarray       # (N, n) N
+    tips: np.ndarray           # (N, 3) m, predicted by the model the plan was made with
+    status: str                # ok | limited (a limit prevented exact tracking somewhere) | failed
+    tracking_error: np.ndarray  # (N,) m on the constrained axes
+    statuses: list = field(default_factory=list)
+    stats: dict = field(default_factory=dict)
+    message: str = ""
+
+    @property
+    def max_tracking_error(self) -> float:
+        return float(np.max(self.tracking_error)) if self.tracking_error.size else 0.0
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"mode": self.mode, "status": self.status, "message": self.message,
+                "times": self.times.tolist(), "tensions": self.tensions.tolist(),
+                "targets": [[None if not math.isfinite(v) else v for v in row] for row in self.targets.tolist()],
+                "tips": self.tips.tolist(), "max_tracking_error_m": self.max_tracking_error,
+                "min_tension_N": float(self.tensions.min()), "max_tension_N": float(self.tensions.max()),
+                "stats": {k: v for k, v in self.stats.items() if not isinstance(v, (np.ndarray, DynamicState))}}
+
+
+def dynamics_model(robot, dt: float, **options) -> CosseratDynamics:
+    """A cached :class:`CosseratDynamics` (building one costs seconds: CasADi functions); the
+    cache key is the robot's content, not the object, so reloading a description reuses it."""
+    key = (robot.name, repr(robot.backbone), repr(robot.tendons), repr(robot.disks), repr(robot.gravity),
+           tuple(sorted(options.items())))
+    model = _CACHE.get(key)
+    if model is None:
+        model = CosseratDynamics(robot, dt=dt, **options)
+        _CACHE[key] = model
+    model.set_dt(dt)
+    return model
+
+
+def _as_model(model_or_robot, dt: float, options: dict) -> CosseratDynamics:
+    from robots.description import load_robot
+    from robots.models.cosserat import CosseratModel
+
+    if isinstance(model_or_robot, CosseratDynamics):
+        model_or_robot.set_dt(dt)
+        return model_or_robot
+    if isinstance(model_or_robot, CosseratModel):
+        m = model_or_robot
+        opts = {"variant": m.variant, "max_step": m.max_step, "degree": m.scheme.degree, "family": m.scheme.family,
+                "gravity": m.use_gravity, **options}
+        return dynamics_model(m.robot, dt, **opts)
+    robot = load_robot(model_or_robot) if isinstance(model_or_robot, str) else model_or_robot
+    return dynamics_model(robot, dt, **options)
+
+
+def _uniform(times: np.ndarray, targets: np.ndarray, dt: float | None) -> tuple[np.ndarray, np.ndarray, float]:
+    """A uniform time grid (the implicit scheme's step) with targets interpolated onto it."""
+    steps = np.diff(times)
+    if dt is None:
+        if np.max(np.abs(steps - steps[0])) <= 1e-9 * max(1.0, abs(times[-1])):
+            return times, targets, float(steps[0])
+        dt = float(np.min(steps))
+    n = max(1, int(round((times[-1] - times[0]) / dt)))
+    grid = times[0] + (times[-1] - times[0]) * np.arange(n + 1) / n
+    out = np.column_stack([np.interp(grid, times, targets[:, k]) if np.all(np.isfinite(targets[:, k]))
+                           else np.full(grid.size, np.nan) for k in range(3)])
+    return grid, out, float(grid[1] - grid[0])
+
+
+def _check_inputs(times, tip_targets) -> tuple[np.ndarray, np.ndarray]:
+    times = np.asarray(times, dtype=float).reshape(-1)
+    targets = np.asarray(tip_targets, dtype=float)
+    if targets.ndim != 2 or targets.shape[1] != 3 or targets.shape[0] != times.size:
+        raise RequestError(f"tip_targets: expected shape ({times.size}, 3) (NaN on free axes), got {targets.shape}")
+    if times.size < 2 or not np.all(np.isfinite(times)) or np.any(np.diff(times) <= 0):
+        raise RequestError("times: need at least two finite, strictly increasing samples (s)")
+    finite = np.isfinite(targets)
+    if not np.all(finite == finite[0]):
+        raise RequestError("tip_targets: the free axes (NaN) must be the same at every sample")
+    if not finite[0].any():
+        raise RequestError("tip_targets: every axis is free (NaN); constrain at least one")
+    return times, targets
+
+
+def inverse_dynamics(model_or_robot, times, tip_targets, limits: TensionLimits | None = None,
+                     mode: str = "per-step", dt: float | None = None, smoothness: float = 1.0,
+                     max_iterations: int = 6, progress=None, **model_options) -> InverseDynamicsResult:
+    """Tensions that make the tip follow ``tip_targets`` (N, 3; NaN = free axis) at ``times`` (s).
+
+    ``model_or_robot``: a :class:`CosseratDynamics`, a statics :class:`CosseratModel` (its
+    discretisation is reused), a robot description or a built-in robot name. ``limits``: default
+    the description's (preload, maximum, rate). ``dt``: the step of the implicit scheme (default
+    the spacing of ``times``, which must then be uniform; otherwise targets are interpolated onto
+    a uniform grid). The robot starts at rest in the static equilibrium that puts the tip on the
+    first target. ``smoothness`` weights the second differences of the tensions (horizon mode).
+    Raises :class:`PlanningError` when even the start is unreachable within the limits."""
+    if mode not in MODES:
+        raise RequestError(f"inverse dynamics mode '{mode}' unknown; allowed: {', '.join(MODES)}")
+    times, targets = _check_inputs(times, tip_targets)
+    times, targets, dt = _uniform(times, targets, dt)
+    dyn = _as_model(model_or_robot, dt, model_options)
+    robot = dyn.robot
+    limits = limits or TensionLimits.of(robot)
+    limits.check(robot)
+    t0 = time.perf_counter()
+    per = _per_step(dyn, times, targets, limits, progress)
+    per.stats["seconds_per_step_mode"] = time.perf_counter() - t0
+    if mode == "per-step":
+        return per
+    return _horizon(dyn, per, limits, smoothness, max_iterations, progress)
+
+
+def _initial_state(dyn: CosseratDynamics, target: np.ndarray, limits: TensionLimits) -> DynamicState:
+    axes = tuple(k for k in range(3) if not np.isfinite(target[k]))
+    res = dyn.statics.inverse(TipTarget(np.nan_to_num(target), free_axes=axes),
+                              bounds=(limits.min_tension, limits.max_tension))
+    if res.status != "ok":
+        raise PlanningError(f"inverse dynamics: the first target {np.round(target * 1e3, 3).tolist()} mm is not "
+                            f"reachable in statics within the tension limits ({res.message})")
+    return dyn.rest_state(res.actuation)
+
+
+def _per_step(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, limits: TensionLimits,
+              progress=None) -> InverseDynamicsResult:
+    n, N = dyn.n_t, times.size
+    lo, hi = limits.min_tension, limits.max_tension
+    span = np.maximum(hi - lo, 1e-9)
+    state = _initial_state(dyn, targets[0], limits)
+    p = dyn.params(state.tensions)
+    tensions = np.zeros((N, n))
+    tips = np.zeros((N, 3))
+    tensions[0], tips[0] = state.tensions, dyn.tip(state)
+    statuses = ["ok"]
+    iters = factorisations = 0
+    wall = time.perf_counter()
+    for k in range(1, N):
+        step_lo, step_hi = lo, hi
+        if limits.max_rate is not None:
+            step_lo = np.maximum(lo, state.tensions - limits.max_rate * dyn.dt)
+            step_hi = np.minimum(hi, state.tensions + limits.max_rate * dyn.dt)
+        state, info = dyn.inverse_step(state, targets[k], step_lo, step_hi, p, effort_lo=lo, span=span)
+        tensions[k], tips[k] = state.tensions, dyn.tip(state)
+        statuses.append(info.status)
+        iters += info.iterations
+        factorisations += info.factorisations
+        if progress is not None:
+            progress.update(1)
+    wall = time.perf_counter() - wall
+    err = tracking_error(tips, targets)
+    limited = sum(s != "ok" for s in statuses)
+    status = "ok" if limited == 0 else "limited"
+    msg = "" if limited == 0 else (f"{limited} of {N - 1} steps could not meet the target within the tension "
+                                   f"limits (largest tracking error {err.max() * 1e3:.3g} mm at t = "
+                                   f"{times[int(np.argmax(err))]:.3g} s)")
+    steps = max(N - 1, 1)
+    return InverseDynamicsResult(
+        "per-step", times, targets, tensions, tips, status, err, statuses,
+        {"dt": dyn.dt, "steps": N - 1, "seconds": wall, "ms_per_step": 1e3 * wall / steps,
+         "real_time_factor": (times[-1] - times[0]) / wall if wall > 0 else float("inf"),
+         "iterations_per_step": iters / steps, "factorisations": factorisations,
+         "scheme": dyn.time_scheme.name, "alpha": dyn.time_scheme.alpha}, msg)
+
+
+def tracking_error(tips: np.ndarray, targets: np.ndarray) -> np.ndarray:
+    """Distance (m) between tips and targets over the constrained (finite) axes."""
+    axes = np.isfinite(targets[0])
+    return np.linalg.norm(tips[:, axes] - targets[:, axes], axis=1)
+
+
+# -- horizon ------------------------------------------------------------------------------------
+def _static_compliance(dyn: CosseratDynamics, tensions: np.ndarray, axes: np.ndarray, every: int = 10) -> np.ndarray:
+    """d tip / d tension (N, n_axes, n) of the statics along a tension sequence, evaluated every
+    ``every`` samples and interpolated: the response of a slow rod to a sustained change. (A time
+    step's own sensitivity is not: at dt ~ 1/omega inertia dominates it.)"""
+    N = tensions.shape[0]
+    picks = np.unique(np.append(np.arange(0, N, every), N - 1))
+    J = np.array([dyn.statics.tip_jacobian(tensions[k])[axes] for k in picks])
+    out = np.empty((N, axes.size, tensions.shape[1]))
+    for a in range(axes.size):
+        for i in range(tensions.shape[1]):
+            out[:, a, i] = np.interp(np.arange(N), picks, J[:, a, i])
+    return out
+
+
+def _replay(dyn: CosseratDynamics, times: np.ndarray, tensions: np.ndarray) -> np.ndarray:
+    """Tips of the forward dynamics at the plan's own step, from rest at the first tensions."""
+    return dyn.simulate(times, tensions).tips
+
+
+def _horizon(dyn: CosseratDynamics, start: InverseDynamicsResult, limits: TensionLimits, smoothness: float,
+             max_iterations: int, progress=None) -> InverseDynamicsResult:
+    """Gauss-Newton over the whole horizon on the simulated tracking error; each linearised
+    subproblem is one sparse QP in all tensions of the horizon (plus tracking slacks), solved by
+    IPOPT:  min rho |s|^2 + smoothness |tension'' / span|^2 + effort |(tension - min) / span|^2
+    (averaged over the samples) s.t. e + C dtension = s, bounds, |tension'| <= rate."""
+    import scipy.sparse as sp
+
+    times, targets = start.times, start.targets
+    N, n = start.tensions.shape
+    axes = np.flatnonzero(np.isfinite(targets[0]))
+    na = axes.size
+    lo, hi = limits.min_tension, limits.max_tension
+    span = np.maximum(hi - lo, 1e-9)
+    L, dt = dyn.L, dyn.dt
+    rate = limits.max_rate
+    tau = start.tensions.copy()
+    if rate is not None:      # a per-step plan meets the rate limit; rounding must not break it
+        for k in range(1, N):
+            tau[k] = np.clip(tau[k], tau[k - 1] - rate * dt, tau[k - 1] + rate * dt)
+    tau = np.clip(tau, lo, hi)
+    m = N - 1                 # tensions 1..N-1 vary; the robot starts at rest at tensions[0]
+    nv = m * n
+    rho, effort = 1e10, 1e-2
+    t_ref = 1.0               # s: tension'' is measured in spans per t_ref^2
+    I_n = sp.identity(n, format="csr")
+    D2 = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(max(N - 2, 0), N)).tocsr()
+    D1 = sp.diags([-1.0, 1.0], [0, 1], shape=(N - 1, N)).tocsr()
+    B = sp.kron(D2[:, 1:], I_n).tocsr() * (t_ref / dt) ** 2          # y -> tension''/span
+    R = (sp.kron(D1[:, 1:], I_n) @ sp.diags(np.tile(span, m))).tocsr()  # y -> tension differences (N)
+    wall = time.perf_counter()
+    history, qp_stats = [], []
+    best = None
+    tips = start.tips
+    for it in range(max_iterations + 1):
+        if it > 0:
+            tips = _replay(dyn, times, tau)
+        err = tracking_error(tips, targets)
+        history.append(float(np.max(err)))
+        if best is None or history[-1] < best[0] - 1e-12:
+            best = (history[-1], tau.copy(), tips.copy(), err.copy())
+        if it == max_iterations or (it > 1 and history[-1] > 0.9 * min(history[:-1])):
+            break
+        e = (tips[1:, axes] - targets[1:, axes]).reshape(-1) / L                     # (m na,)
+        C = _static_compliance(dyn, tau, axes)[1:]                                    # (m, na, n)
+        A = sp.block_diag([sp.csr_matrix(C[k] * span[None, :] / L) for k in range(m)], format="csr")
+        x0 = ((tau[1:] - lo) / span).reshape(-1)
+        c2 = (sp.kron(D2, I_n) @ tau.reshape(-1)) / np.tile(span, max(N - 2, 0)) * (t_ref / dt) ** 2
+        # variables v = [y (nv), s (m na)]; objective 1/2 v^T H v + g^T v (scaled by 1/m)
+        Hy = 2.0 * (smoothness * (B.T @ B) + effort * sp.identity(nv)) / m
+        Hs = 2.0 * rho * sp.identity(m * na) / m
+        H = sp.block_diag([Hy, Hs], format="csc")
+        g = np.concatenate([2.0 * (smoothness * (B.T @ c2) + effort * x0) / m, np.zeros(m * na)])
+        G_eq = sp.hstack([A, -sp.identity(m * na)], format="csr")                    # A y - s = -e
+        rows, lbg, ubg = [G_eq], [-e], [-e]
+        if rate is not None:
+            base = np.diff(tau, axis=0).reshape(-1)
+            lim = np.tile(rate * dt, N - 1)
+            rows.append(sp.hstack([R, sp.csr_matrix((R.shape[0], m * na))], format="csr"))
+            lbg.append(-lim - base)
+            ubg.append(lim - base)
+        trust = 0.25
+        lbx = np.concatenate([np.maximum(-x0, -trust), np.full(m * na, -np.inf)])
+        ubx = np.concatenate([np.minimum(1.0 - x0, trust), np.full(m * na, np.inf)])
+        v, st = _solve_qp(H, g, lbx, ubx, sp.vstack(rows, format="csr"), np.concatenate(lbg), np.concatenate(ubg))
+        qp_stats.append(st)
+        tau = tau.copy()
+        tau[1:] = lo + span * np.clip((x0 + v[:nv]).reshape(m, n), 0.0, 1.0)
+        if rate is not None:
+            for k in range(1, N):
+                tau[k] = np.clip(tau[k], tau[k - 1] - rate * dt, tau[k - 1] + rate * dt)
+        tau = np.clip(tau, lo, hi)
+        if progress is not None:
+            progress.update(1)
+    wall = time.perf_counter() - wall
+    max_err, tau, tips, err = best
+    tol = 1e-6
+    status = "ok" if max_err <= tol else "limited"
+    msg = "" if status == "ok" else (f"largest tracking error {max_err * 1e3:.3g} mm at t = "
+                                     f"{times[int(np.argmax(err))]:.3g} s (tension or rate limits)")
+    stats = dict(start.stats)
+    stats.update({"horizon_seconds": wall, "horizon_iterations": len(history) - 1, "max_error_history_m": history,
+                  "qp": qp_stats, "smoothness": smoothness,
+                  "per_step_max_error_m": start.max_tracking_error})
+    return InverseDynamicsResult("horizon", times, targets, tau, tips, status, err,
+                                 ["ok" if x <= tol else "limited" for x in err], stats, msg)
+
+
+def _solve_qp(H, g, lbx, ubx, A, lba, uba) -> tuple[np.ndarray, dict]:
+    """min 1/2 x^T H x + g^T x  s.t. lbx <= x <= ubx, lba <= A x <= uba, with IPOPT through
+    CasADi (sparse matrices, constant exact Hessian and Jacobian)."""
+    import casadi as ca
+    import scipy.sparse as sp
+
+    def dm(M):
+        M = sp.csc_matrix(M)
+        M.sort_indices()
+        return ca.DM(ca.Sparsity(M.shape[0], M.shape[1], M.indptr.tolist(), M.indices.tolist()), M.data)
+
+    n = H.shape[0]
+    x = ca.MX.sym("x", n)
+    f = 0.5 * ca.dot(x, ca.mtimes(dm(H), x)) + ca.dot(ca.DM(g), x)
+    solver = ca.nlpsol("horizon_qp", "ipopt", {"x": x, "f": f, "g": ca.mtimes(dm(A), x)}, {
+        "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
+        "ipopt.hessian_constant": "yes", "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes",
+        "ipopt.max_iter": 300})
+    t0 = time.perf_counter()
+    sol = solver(x0=np.zeros(n), lbx=lbx, ubx=ubx, lbg=lba, ubg=uba)
+    st = solver.stats()
+    return np.array(sol["x"]).reshape(-1), {"status": st.get("return_status"), "iterations": st.get("iter_count"),
+                                            "seconds": time.perf_counter() - t0}
+
+
+# -- verification -------------------------------------------------------------------------------
+def verify(plan: InverseDynamicsResult, model_or_robot, refine: int = 4, **model_options) -> dict:
+    """Replay a plan with the forward dynamics at dt / ``refine`` (tensions interpolated linearly
+    between plan samples), from rest at the plan's first tensions; report the tip tracking error
+    against the targets at the plan's samples, over the constrained axes."""
+    if not (isinstance(refine, int) and refine >= 1):
+        raise RequestError(f"refine is {refine!r}, must be an integer >= 1")
+    dt = float(plan.times[1] - plan.times[0]) / refine
+    dyn = _as_model(model_or_robot, dt, model_options)
+    t0 = time.perf_counter()
+    sim = dyn.simulate(plan.times, plan.tensions, dt=dt)
+    wall = time.perf_counter() - t0
+    idx = np.rint((plan.times - plan.times[0]) / dt).astype(int)
+    tips = sim.tips[idx]
+    err = tracking_error(tips, plan.targets)
+    return {"dt": dt, "refine": refine, "tips": tips, "error_m": err, "max_error_m": float(err.max()),
+            "rms_error_m": float(np.sqrt(np.mean(err**2))), "seconds": wall,
+            "ms_per_step": sim.stats["ms_per_step"], "plan_vs_replay_max_m": float(np.max(np.linalg.norm(
+                tips - plan.tips, axis=1)))}
+
+
+# -- timed paths --------------------------------------------------------------------------------
+def _corners(points: np.ndarray, tol: float = 1e-6) -> list[int]:
+    """Indices of the dense points where a polygonal path turns (plus both ends)."""
+    d = np.diff(points, axis=0)
+    lens = np.linalg.norm(d, axis=1)
+    keep = lens > 1e-15
+    idx = [0]
+    prev = None
+    for i in np.flatnonzero(keep):
+        u = d[i] / lens[i]
+        if prev is not None and np.linalg.norm(u - prev) > tol:
+            idx.append(int(i))
+        prev = u
+    idx.append(len(points) - 1)
+    return sorted(set(idx))
+
+
+def timed_targets(path, duration: float, dt: float, time_law: str = "min-jerk") -> tuple[np.ndarray, np.ndarray]:
+    """Sample a :class:`planner.paths.Path` over ``duration`` s at step ``dt``: (times, targets
+    (N, 3) with NaN on free axes). ``min-jerk`` moves rest-to-rest along each straight piece
+    (stopping at corners; one piece for curves) with the quintic 10s^3 - 15s^4 + 6s^5, so velocity
+    and acceleration are continuous and start and end at zero; ``constant`` moves at constant
+    speed (the demand as the paper states it, with jumps in velocity at the start and corners)."""
+    if time_law not in ("min-jerk", "constant"):
+        raise RequestError(f"time law '{time_law}' unknown; allowed: min-jerk, constant")
+    if not (math.isfinite(duration) and duration > 0 and math.isfinite(dt) and 0 < dt <= duration):
+        raise RequestError(f"duration {duration!r} s and dt {dt!r} s must be positive with dt <= duration")
+    n = int(round(duration / dt))
+    times = np.arange(n + 1) * (duration / n)
+    tau = times / duration
+    if time_law == "constant":
+        return times, path.at(tau)
+    if path.kind in ("circle", "spline"):
+        breaks = np.array([0.0, 1.0])
+    else:
+        pts = path.points
+        seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)]) / max(np.sum(seg), 1e-300)
+        breaks = cum[_corners(pts)]
+    # time of each piece proportional to its length; quintic inside each piece
+    u = np.empty_like(tau)
+    for a, b in zip(breaks[:-1], breaks[1:]):
+        inside = (tau >= a) & (tau <= b)
+        s = (tau[inside] - a) / max(b - a, 1e-300)
+        u[inside] = a + (b - a) * (10 * s**3 - 15 * s**4 + 6 * s**5)
+    return times, path.at(u)
