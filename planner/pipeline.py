@@ -212,16 +212,17 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     tq, tqd = law.q[:, :n], law.qd[:, :n]
     t0 = time.perf_counter()
     refinement = request.options.get("refine", "none")
+    dynamic_tips = None
     if refinement != "none":
-        tq, tqd = refine(model, robot, request, path, law, tq, limits)
+        tq, tqd, dynamic_tips = refine(model, robot, request, path, law, tq, limits)
     timings["refinement_s"] = time.perf_counter() - t0
 
     t0 = time.perf_counter()
     planned = path.at(law.s)
     if refinement == "none":
         predicted, solves = _predict(model, law, n, u, tips)
-    else:  # refined commands are no longer a function of s alone: predict every sample
-        predicted, solves = np.array([model.tip(qk) for qk in tq]), len(tq)
+    else:  # the dynamics model's own prediction of the refined commands, every sample
+        predicted, solves = dynamic_tips, len(tq)
     snaps = []
     for t in np.linspace(0.0, law.duration, request.snapshots) if request.snapshots else []:
         k = int(np.argmin(np.abs(law.t - t)))
@@ -252,15 +253,28 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
               "min_tension_N": float(tq.min()) if tension else None,
               "prediction": {"forward_solves": solves, "method": "forward solves between waypoints + inverse "
                              "tips at waypoints, cubic spline in the path parameter" if refinement == "none"
-                             else "forward solve at every sample"},
+                             else "Cosserat dynamics (implicit time stepping) at every sample"},
               "time_law": {"grid_points": law.grid_points, "refinement": refinement}},
     )
 
 
-def refine(model, robot, request: PlanRequest, path, law, tq, limits):
-    """Optional inverse-dynamics refinement of the tensions over the timed path."""
-    try:
-        from planner.inverse_dynamics import refine_trajectory
-    except ImportError:
-        raise RequestError("options.refine: 'dynamics' needs the inverse-dynamics module, not installed here") from None
-    return refine_trajectory(model, robot, request, path, law, tq, limits)
+def refine(model, robot, request: PlanRequest, path, law, tq, limits: ChannelLimits):
+    """Optional inverse-dynamics refinement: re-plan the tensions over the timed path with the
+    Cosserat dynamics (inertia, damping), per step, within the same tension range and rate limit,
+    so the tip follows the path at speed rather than only in the quasi-static limit."""
+    if model.name != "cosserat" or model.actuation != "tension":
+        raise RequestError("options.refine: 'dynamics' needs the cosserat model in tension actuation")
+    from planner.inverse_dynamics import TensionLimits, inverse_dynamics
+
+    rate = None if not np.all(np.isfinite(limits.rate)) else limits.rate
+    result = inverse_dynamics(model, law.t, path.at(law.s), TensionLimits(limits.lower, limits.upper, rate),
+                              mode="per-step")
+    if result.status == "failed":
+        raise PlanningError(f"inverse-dynamics refinement failed: {result.message}",
+                            details={"constraint": "dynamics", "where": {}})
+    tensions = np.asarray(result.tensions)
+    if tensions.shape != tq.shape:
+        raise PlanningError("inverse-dynamics refinement returned a different time grid",
+                            details={"constraint": "internal"})
+    rates = np.gradient(tensions, law.t, axis=0)
+    return tensions, rates, np.asarray(result.tips)

@@ -106,3 +106,12 @@ duration = 4
     assert "unreachable" in index["jobs"][2]["error"]
     second = run_batch(spec, tmp_path / "out", workers=2)
     assert second["skipped"] == 2 and second["failed"] == 1
+
+
+def test_dynamics_refinement_keeps_limits_and_tracks():
+    traj = plan(request(path={"type": "circle", "center": [-0.02, 0.02], "radius": 0.01}, duration=4.0,
+                        options={"refine": "dynamics"}))
+    lo, hi = ROBOT.tension_bounds()
+    assert traj.efforts.min() >= lo.min() - 1e-9 and traj.efforts.max() <= hi.max() + 1e-9
+    assert traj.meta["tracking_error_max_m"] < 1e-6
+    assert "dynamics" in traj.meta["prediction"]["method"]
