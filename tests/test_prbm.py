@@ -144,3 +144,43 @@ def test_clear_errors():
         model.forward(model.rest_actuation(), params={"stiffness": 1.0})
     with pytest.raises(ModelInputError, match="kind"):
         get_model("prbm", load_robot("seed004-tdqcr"))
+
+
+def test_fully_constrained_tendons_match_cosserat_in_3d():
+    """tendons="continuous" carries the Rucker-Webster tendon moments: out-of-plane bends converge
+    to the Cosserat rod at second order (the twist-free joint split)."""
+    robot = load_robot("seed001-tdcr")
+    u = np.array([5.0, 3.0, 0.2, 0.2])
+    ref = fully_constrained_tip(robot, u)
+    errors = [np.linalg.norm(get_model("prbm", robot, gravity=False, disks_per_section=n, tendons="continuous",
+                                       pattern="1r").forward(u).tip_position - ref) / robot.length for n in (10, 20)]
+    assert errors[1] < 0.35 * errors[0] and errors[1] < 5e-4
+    model = get_model("prbm", robot, gravity=False, disks_per_section=10, tendons="continuous")
+    shape = model.forward(u)
+    dl = np.array(shape.info["tendon_displacements"])
+    assert dl[0] > 0 and dl[1] > 0 and dl[2] < 0 and dl[3] < 0
+    with pytest.raises(ModelInputError, match="tendon path"):
+        get_model("prbm", robot, tendons="helical")
+
+
+def test_strongly_loaded_rod_returns_the_stable_branch():
+    """A soft rod with a transverse tip force and tendons on both sides: Newton from the straight
+    rod can converge to a folded, unstable equilibrium; the model must return the stable one the
+    Cosserat rod finds."""
+    from planner.validation.suites.prbm import rao_robot_description, rao_tension_sets
+
+    robot = load_dict(rao_robot_description(0.1))
+    u = rao_tension_sets(robot)[5]
+    loads = Loads.tip(robot.length, force=(0.0, 0.5, 0.0))
+    shape = get_model("prbm", robot, disks_per_section=10).forward(u, loads=loads)
+    assert shape.info["stable"]
+    ref = get_model("cosserat", robot, actuation="tension", gravity=False).forward(u, loads=loads).tip_position
+    assert np.linalg.norm(shape.tip_position - ref) < 0.005 * robot.length
+
+
+@pytest.mark.slow
+def test_prbm_suite_quick_passes():
+    from planner.validation import get_suite
+
+    result = get_suite("prbm").run(quick=True)
+    assert [c["name"] for c in result["cases"] if not c["pass"]] == []

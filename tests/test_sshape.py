@@ -117,6 +117,7 @@ def test_beam_estimate_and_description_errors():
     assert get_model("sshape-prbm", given).K == 0.3
 
 
+@pytest.mark.slow
 def test_sshape_suite_quick():
     from planner.validation import get_suite
 

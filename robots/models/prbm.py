@@ -7,8 +7,9 @@ default ``3r`` pattern is Su's 3R model with the characteristic parameters of Ra
 (Chen et al. 2011): link lengths c = (0.125, 0.35, 0.388, 0.136) of the subsegment length l and
 bending springs k_q = K_Theta,q EI / l with K_Theta = (3.25, 2.84, 2.95). ``1r`` is the per-disk
 spring form: one joint at mid-subsegment with k = EI / l. Every joint turns about three axes
-(bending x, bending y, torsion z; Cardan order x-y-z), so transverse loads and twist need no
-bending-plane assumption; torsion is GJ / l shared by the joints of a subsegment in series.
+(bending x, bending y as the twist-free split Rx(a/2) Ry(b) Rx(a/2), then torsion z), so
+transverse loads and twist need no bending-plane assumption; torsion is GJ / l shared by the
+joints of a subsegment in series.
 
 Tendons are *partially constrained* (Rao's PC): straight between the holes of consecutive disks,
 frictionless, one tension per tendon. Statics is the stationarity of the potential
@@ -32,6 +33,7 @@ from typing import Any, Callable
 
 import casadi as ca
 import numpy as np
+import scipy.sparse as sp
 
 from robots.errors import ModelInputError
 from robots.models import register_model
@@ -45,6 +47,12 @@ PATTERNS: dict[str, tuple[tuple[float, ...], tuple[float, ...]]] = {
     "3r": ((0.125, 0.35, 0.388, 0.136), (3.25, 2.84, 2.95)),   # Rao et al. 2021, Table 1
     "1r": ((0.5, 0.5), (1.0,)),                                 # one spring per subsegment
 }
+# a spring joint: bending (a about x, b about y) as the symmetric split Rx(a/2) Ry(b) Rx(a/2), which
+# has no second-order twist (a plain Rx(a) Ry(b) twists by ab/2 per joint, an O(1/n) error of the
+# whole chain in out-of-plane bends), then torsion c about z
+BENDING_JOINT = ((0, 0, 0.5), (1, 1, 1.0), (0, 0, 0.5), (2, 2, 1.0))
+# tendon paths: straight between disks (partially constrained, Rao's PC) or along every rigid link
+TENDON_PATHS = ("disks", "continuous")
 
 
 # ---------------------------------------------------------------------------------------------
@@ -98,6 +106,7 @@ class ChainLoads:
     body_moments: np.ndarray
     elements: tuple[np.ndarray, np.ndarray] | None = None
     element_tension: Callable[..., tuple] | None = None
+    generalized_forces: np.ndarray | None = None       # (n,) configuration-independent, added to Q
 
 
 @dataclass
@@ -112,31 +121,52 @@ class ChainState:
 
 class SerialChain:
     """Statics of rigid bodies 0 (base, fixed) .. B in series, body b joined to body b-1 at the
-    point ``offsets[b-1]`` (in body b-1's frame) by revolute coordinates about the listed base axes,
-    applied in order (a universal joint is (0, 1), a ball joint (0, 1, 2)). Points are attached to
-    bodies at local coordinates.
+    point ``offsets[b-1]`` (in body b-1's frame) by revolutes about base axes, applied in order.
+    ``axes[b]`` lists them: an int is a revolute with its own new coordinate (a universal joint
+    is (0, 1)); an ``(axis, coordinate, weight)`` triple turns by weight * q[first coordinate of
+    the body + coordinate], so one coordinate may drive several revolutes (the twist-free split
+    Rx(a/2) Ry(b) Rx(a/2) of a bending joint). Points are attached to bodies at local coordinates.
 
     :meth:`evaluate` returns the residual r(q) = K q - Q(q) (Q: generalised forces of the loads)
-    and its exact Jacobian, using the serial-chain identities d p / d q_k = z_k x (p - o_k) and,
-    for constant forces, d^2 V / dq_i dq_k = tr(S_m) z_i.z_k - z_i.S_m z_k (m the distal of i, k;
-    S_m = sum over the points distal to m of (p - o_m) F^T), plus the Gauss-Newton-exact terms of
-    the two-point elements."""
+    and its exact Jacobian, using the serial-chain identities d p / d theta_k = z_k x (p - o_k) and,
+    for constant forces, d^2 V / dtheta_i dtheta_k = tr(S_m) z_i.z_k - z_i.S_m z_k (m the distal of
+    i, k; S_m = sum over the points distal to m of (p - o_m) F^T), plus the exact terms of the
+    two-point elements, then maps revolute angles theta = C^T q to the coordinates."""
 
-    def __init__(self, offsets: np.ndarray, axes: list[tuple[int, ...]], point_body: np.ndarray,
+    def __init__(self, offsets: np.ndarray, axes: list[tuple], point_body: np.ndarray,
                  point_local: np.ndarray) -> None:
         self.offsets = np.asarray(offsets, dtype=float).reshape(-1, 3)
         self.B = self.offsets.shape[0]
         if len(axes) != self.B:
             raise ValueError("one axis tuple per body")
-        self.axes = [tuple(a) for a in axes]
-        self.coord_body = np.array([b + 1 for b, ax in enumerate(self.axes) for _ in ax], dtype=int)
-        self.coord_axis = np.array([a for ax in self.axes for a in ax], dtype=int)
+        rev_body, rev_axis, rev_coord, rev_weight, coord_body = [], [], [], [], []
+        for b, spec in enumerate(axes):
+            first = len(coord_body)
+            entries = [(a, i, 1.0) if isinstance(a, (int, np.integer)) else tuple(a) for i, a in enumerate(spec)]
+            n_local = 1 + max(e[1] for e in entries)
+            coord_body += [b + 1] * n_local
+            for axis, c, w in entries:
+                rev_body.append(b + 1)
+                rev_axis.append(int(axis))
+                rev_coord.append(first + int(c))
+                rev_weight.append(float(w))
+        self.rev_body = np.array(rev_body, dtype=int)
+        self.rev_axis = np.array(rev_axis, dtype=int)
+        self.rev_coord = np.array(rev_coord, dtype=int)
+        self.rev_weight = np.array(rev_weight)
+        self.coord_body = np.array(coord_body, dtype=int)
         self.n = int(self.coord_body.size)
+        self.n_rev = int(self.rev_body.size)
+        self.C = np.zeros((self.n, self.n_rev))            # d theta_rev / d q, transposed
+        self.C[self.rev_coord, np.arange(self.n_rev)] = self.rev_weight
+        self._identity_map = self.n == self.n_rev and np.array_equal(self.C, np.eye(self.n))
+        self._Cs = sp.csr_matrix(self.C)
+        self._CsT = sp.csr_matrix(self.C.T)
         self.point_body = np.asarray(point_body, dtype=int)
         self.point_local = np.asarray(point_local, dtype=float).reshape(-1, 3)
-        idx = np.arange(self.n)
+        idx = np.arange(self.n_rev)
         self._max_index = np.maximum.outer(idx, idx)
-        self._upper = np.triu(np.ones((self.n, self.n), dtype=bool))
+        self._upper = np.triu(np.ones((self.n_rev, self.n_rev), dtype=bool))
         self._lower_strict = ~self._upper
         self._kin_fun = self._build_kinematics()
 
@@ -145,14 +175,15 @@ class SerialChain:
         R = ca.SX.eye(3)
         o = ca.SX.zeros(3)
         Rs, os_, Zs, Os = [R], [o], [], []
-        k = 0
+        j = 0
         for b in range(self.B):
             o = o + ca.mtimes(R, ca.DM(self.offsets[b]))
-            for axis in self.axes[b]:
+            while j < self.n_rev and self.rev_body[j] == b + 1:
+                axis = int(self.rev_axis[j])
                 Zs.append(R[:, axis])
                 Os.append(o)
-                R = ca.mtimes(R, _basis_rotation(axis, q[k]))
-                k += 1
+                R = ca.mtimes(R, _basis_rotation(axis, self.rev_weight[j] * q[int(self.rev_coord[j])]))
+                j += 1
             Rs.append(R)
             os_.append(o)
         flatR = ca.vertcat(*[ca.reshape(Rk.T, 9, 1) for Rk in Rs])  # row-major entries
@@ -161,23 +192,19 @@ class SerialChain:
 
     def kinematics(self, q: np.ndarray) -> Kinematics:
         out = np.asarray(self._kin_fun(q)).reshape(-1)
-        nb = self.B + 1
+        nb, nr = self.B + 1, self.n_rev
         i = 0
         R = out[i:i + 9 * nb].reshape(nb, 3, 3); i += 9 * nb
         o = out[i:i + 3 * nb].reshape(nb, 3); i += 3 * nb
-        Z = out[i:i + 3 * self.n].reshape(self.n, 3); i += 3 * self.n
-        O = out[i:i + 3 * self.n].reshape(self.n, 3)
+        Z = out[i:i + 3 * nr].reshape(nr, 3); i += 3 * nr
+        O = out[i:i + 3 * nr].reshape(nr, 3)
         P = o[self.point_body] + np.einsum("pij,pj->pi", R[self.point_body], self.point_local)
         return Kinematics(R, o, Z, O, P)
 
     def point_jacobian(self, kin: Kinematics, point: int) -> np.ndarray:
         """d p / d q (3, n) of attached point ``point``."""
-        mask = self.coord_body <= self.point_body[point]
-        return (_cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T
-
-    def body_angular_jacobian(self, body: int) -> Callable[[Kinematics], np.ndarray]:
-        mask = self.coord_body <= body
-        return lambda kin: (kin.Z * mask[:, None]).T
+        mask = self.rev_body <= self.point_body[point]
+        return (_cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T @ self.C.T
 
     def evaluate(self, q: np.ndarray, stiffness: np.ndarray, loads: ChainLoads, jacobian: bool = True,
                  kin: Kinematics | None = None) -> ChainState:
@@ -202,9 +229,12 @@ class SerialChain:
         Mb = np.array(loads.body_moments, dtype=float, copy=True)
         np.add.at(Mb, bodies, _cross(P, F))
         Fd, Md = _suffix_sum(Fb), _suffix_sum(Mb)
-        cb = self.coord_body
+        cb = self.rev_body
         Fi = Fd[cb]
         Q = np.einsum("ix,ix->i", Z, Md[cb] - _cross(O, Fi))
+        Q = Q if self._identity_map else self._Cs @ Q
+        if loads.generalized_forces is not None:
+            Q = Q + loads.generalized_forces
         r = stiffness * q - Q
         if not jacobian:
             return ChainState(r, None, kin, None, ell, T)
@@ -214,7 +244,7 @@ class SerialChain:
             ma = cb[None, :] <= bodies[ia][:, None]
             D = (_cross(Z[None], P[ib][:, None, :] - O[None]) * mb[..., None]
                  - _cross(Z[None], P[ia][:, None, :] - O[None]) * ma[..., None])
-            g = np.einsum("enx,ex->en", D, u)
+            g = np.einsum("enx,ex->en", D, u)        # d length / d theta_rev
         Ab = np.zeros((nb, 3, 3))
         np.add.at(Ab, bodies, P[:, :, None] * F[:, None, :])
         Ad = _suffix_sum(Ab)
@@ -230,16 +260,30 @@ class SerialChain:
             H += np.where(self._lower_strict, C, 0.0)
         if D is not None:
             w = T / ell
-            D2 = D.transpose(1, 0, 2).reshape(self.n, -1)
+            D2 = D.transpose(1, 0, 2).reshape(self.n_rev, -1)
             H += (D2 * np.repeat(w, 3)[None, :]) @ D2.T
             H += (g.T * (dTdl - w)) @ g
             if dT_du is not None:       # tensions that depend on element directions: + g_e (dT_e/dq)^T
                 sub, G = dT_du if isinstance(dT_du, tuple) else (np.arange(ell.size), dT_du)
                 du_dq = (D[sub] - u[sub, None, :] * g[sub, :, None]) / ell[sub, None, None]
                 H += g[sub].T @ np.einsum("emx,mnx->en", G, du_dq)
+        if not self._identity_map:
+            H = np.asarray((self._Cs @ (self._Cs @ H).T).T)
+            g = None if g is None else np.asarray((self._Cs @ g.T).T)
         J = H
         J[np.diag_indices(self.n)] += stiffness
         return ChainState(r, J, kin, g, ell, T)
+
+
+def is_stable(state: ChainState) -> bool:
+    """Whether an equilibrium is stable: the symmetric part of the Jacobian (the Hessian of the
+    potential for conservative loads) is positive definite. Newton from a straight start can land
+    on an unstable (folded, snapped) equilibrium of a strongly loaded chain; callers retry then."""
+    try:
+        np.linalg.cholesky(0.5 * (state.J + state.J.T))
+        return True
+    except np.linalg.LinAlgError:
+        return False
 
 
 @dataclass
@@ -374,8 +418,10 @@ class PRBModel(Model):
 
     ``disks_per_section`` places that many equally spaced disks in every section (the variable of
     Rao's Figs. 10-11); by default the robot's own disks (plus a disk where each tendon ends)
-    are used. ``pattern`` is ``3r`` (Table 1 of Rao et al.) or ``1r``. ``gravity=False``
-    ignores the description's gravity."""
+    are used. ``pattern`` is ``3r`` (Table 1 of Rao et al.) or ``1r``. ``tendons`` is ``disks``
+    (straight from disk to disk, partially constrained) or ``continuous`` (parallel to every rigid
+    link: the fully constrained tendons of the Cosserat model, as resolved by the links).
+    ``gravity=False`` ignores the description's gravity."""
 
     name = "prbm"
     actuation = "tension"
@@ -383,10 +429,13 @@ class PRBModel(Model):
     kinds = ("tendon-rod",)
 
     def __init__(self, robot, disks_per_section: int | None = None, pattern: str = "3r",
-                 gravity: bool = True) -> None:
+                 gravity: bool = True, tendons: str = "disks") -> None:
         super().__init__(robot)
         if pattern not in PATTERNS:
             raise ModelInputError(f"PRB pattern '{pattern}' unknown; allowed: {', '.join(PATTERNS)}")
+        if tendons not in TENDON_PATHS:
+            raise ModelInputError(f"tendon path '{tendons}' unknown; allowed: {', '.join(TENDON_PATHS)}")
+        self.tendon_path = tendons
         if disks_per_section is not None and (int(disks_per_section) != disks_per_section or disks_per_section < 1):
             raise ModelInputError(f"disks_per_section is {disks_per_section}, must be an integer >= 1")
         self.pattern = pattern
@@ -455,7 +504,7 @@ class PRBModel(Model):
             for q in range(nj):
                 s_joint += c[q] * ell
                 offsets.append((0.0, 0.0, pos))
-                axes.append((0, 1, 2))
+                axes.append(BENDING_JOINT)
                 body += 1
                 links.append((len(station_s) - 1, len(station_s), body - 1))
                 add_station(s_joint, body, (0.0, 0.0, 0.0))
@@ -469,17 +518,33 @@ class PRBModel(Model):
         lay.station_body = np.array(station_body)
         lay.disk_station = np.array(disk_station)
         lay.link_stations = links
-        # tendon holes: at the base and at every disk the tendon reaches
         robot = self.robot
         self.hole_points: list[list[int]] = []
-        for t in robot.tendons:
-            pts = [add_point(0, (*t.routing(0.0), 0.0))]
-            for d, st in enumerate(lay.disk_station):
-                if lay.disks[d] > t.end + 1e-9:
-                    break
-                b = lay.station_body[st]
-                pts.append(add_point(b, (*t.routing(lay.disks[d]), c[-1] * lay.sub_len[d])))
-            self.hole_points.append(pts)
+        if self.tendon_path == "disks":
+            # partially constrained: straight from hole to hole of consecutive disks
+            for t in robot.tendons:
+                pts = [add_point(0, (*t.routing(0.0), 0.0))]
+                for d, st in enumerate(lay.disk_station):
+                    if lay.disks[d] > t.end + 1e-9:
+                        break
+                    b = lay.station_body[st]
+                    pts.append(add_point(b, (*t.routing(lay.disks[d]), c[-1] * lay.sub_len[d])))
+                self.hole_points.append(pts)
+        # fully constrained tendons (Rucker-Webster, as the Cosserat model): the tendon is part of
+        # every cross-section, so each joint it crosses carries its moment tau (r x t), t ~ the
+        # link tangent; as virtual work, Q = A tau with A = -(p x e_z) on the joint's bending coordinates
+        # (p: routing position in the cross-section); the tendon shortening is A^T q.
+        self._fc_lever = np.zeros((3 * nj * lay.sub_len.size, robot.n_tendons))
+        if self.tendon_path == "continuous":
+            disk_set = set(disk_station)
+            joint_stations = [i for i in range(1, len(station_s)) if i not in disk_set]
+            for k, t in enumerate(robot.tendons):
+                for jj, st in enumerate(joint_stations):
+                    if station_s[st] > t.end + 1e-12:
+                        break
+                    px, py = t.routing(station_s[st])
+                    self._fc_lever[3 * jj, k] = -py      # -(p x e_z) = (-p_y, p_x, 0)
+                    self._fc_lever[3 * jj + 1, k] = px
         ia = np.array([p for pts in self.hole_points for p in pts[:-1]], dtype=int)
         ib = np.array([p for pts in self.hole_points for p in pts[1:]], dtype=int)
         self.element_tendon = np.array([k for k, pts in enumerate(self.hole_points) for _ in pts[:-1]], dtype=int)
@@ -561,7 +626,8 @@ class PRBModel(Model):
         def element_tension(ell, direction, P, jacobian=True):
             return tension[self.element_tendon], np.zeros_like(ell)
 
-        return ChainLoads(F, M, self.elements, element_tension)
+        return ChainLoads(F, M, self.elements, element_tension,
+                          self._fc_lever @ tension if self.tendon_path == "continuous" else None)
 
     def _gravity(self, gravity) -> np.ndarray:
         if gravity is not None:
@@ -598,31 +664,40 @@ class PRBModel(Model):
             q0 = np.zeros(self.chain.n)
         out = damped_newton(fun, q0, tol)
         steps = 0
-        if not out.converged and np.any(q0):
+        if not (out.converged and is_stable(out.state)) and np.any(q0):
             out = damped_newton(fun, np.zeros(self.chain.n), tol)
-        if not out.converged:
+        if not (out.converged and is_stable(out.state)):
+            # from the straight rod in load steps: follows the stable branch that loading reaches
             out, steps = self._continuation(u, loads, gravity, gscale, K, tol)
         if not out.converged:
             raise SolverError(f"{self.robot.name}: PRB statics did not converge ({out.message}, residual "
                               f"{out.residual:.3g} N m); try smaller tensions or loads")
         self._last_q = out.q.copy()
-        out.state.info = {"seconds": time.perf_counter() - t0, "continuation_steps": steps}  # type: ignore[attr-defined]
+        out.state.info = {"seconds": time.perf_counter() - t0, "continuation_steps": steps,  # type: ignore[attr-defined]
+                          "stable": is_stable(out.state)}
         return u, K, cl, out
 
     def _continuation(self, u, loads, gravity, gscale, K, tol):
         q = np.zeros(self.chain.n)
         out = None
-        for steps, lam in enumerate(np.linspace(0.1, 1.0, 10), start=1):
+        for steps, lam in enumerate(np.linspace(0.05, 1.0, 20), start=1):
             cl = self._chain_loads(u * lam, _scaled_loads(loads, lam), self._gravity(gravity) * lam, gscale)
-            out = damped_newton(lambda x, jac=True: self.chain.evaluate(x, K, cl, jac), q, tol)
+            out = damped_newton(lambda x, jac=True: self.chain.evaluate(x, K, cl, jac), q, tol, max_step=0.1)
             if not out.converged:
                 return out, steps
             q = out.q
-        return out, 10
+        return out, 20
 
     def tendon_lengths(self, kin: Kinematics) -> np.ndarray:
+        """Hole-to-hole tendon lengths (disk-guided tendons; zeros for continuous ones)."""
         P = kin.P
-        return np.array([np.sum(np.linalg.norm(np.diff(P[pts], axis=0), axis=1)) for pts in self.hole_points])
+        return np.array([np.sum(np.linalg.norm(np.diff(P[pts], axis=0), axis=1)) for pts in self.hole_points]
+                        if self.hole_points else np.zeros(self.robot.n_tendons))
+
+    def _shortening(self, q: np.ndarray, kin: Kinematics) -> np.ndarray:
+        if self.tendon_path == "continuous":
+            return self._fc_lever.T @ q
+        return self._rest_lengths - self.tendon_lengths(kin)
 
     def _solve(self, u, **options) -> tuple[NewtonOutcome, np.ndarray, np.ndarray]:
         """Equilibrium, tip position and d tip / d tension (implicit-function theorem)."""
@@ -630,7 +705,7 @@ class PRBModel(Model):
         st = out.state
         tip_point = self.layout.station_point[-1]
         Jp = self.chain.point_jacobian(st.kin, tip_point)
-        dr_du = st.grad_length.T @ self._gain
+        dr_du = st.grad_length.T @ self._gain if st.grad_length is not None else -self._fc_lever
         dq_du = -np.linalg.solve(st.J, dr_du)
         return out, st.kin.P[tip_point], Jp @ dq_du
 
@@ -646,8 +721,9 @@ class PRBModel(Model):
         shape.info = {"iterations": out.iterations, "residual": out.residual,
                       "seconds": out.state.info["seconds"],  # type: ignore[attr-defined]
                       "continuation_steps": out.state.info["continuation_steps"],  # type: ignore[attr-defined]
+                      "stable": out.state.info["stable"],  # type: ignore[attr-defined]
                       "tensions": u.tolist(),
-                      "tendon_displacements": (self._rest_lengths - self.tendon_lengths(kin)).tolist(),
+                      "tendon_displacements": self._shortening(out.q, kin).tolist(),
                       "joint_angles": q.tolist(), "disk_s": lay.disks.tolist(),
                       "disk_positions": kin.P[lay.station_point[lay.disk_station]].tolist()}
         return shape
@@ -657,7 +733,7 @@ class PRBModel(Model):
 
     def tendon_displacements(self, u, **options) -> np.ndarray:
         _, _, _, out = self._equilibrium(u, **_solve_kwargs(options))
-        return self._rest_lengths - self.tendon_lengths(out.state.kin)
+        return self._shortening(out.q, out.state.kin)
 
     def tip_jacobian(self, u, step=None, **options) -> np.ndarray:
         return self._solve(u, **options)[2]

@@ -30,7 +30,7 @@ from robots.errors import ModelInputError
 from robots.models import register_model
 from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
-from robots.models.prbm import ChainLoads, SerialChain, damped_newton, tension_inverse
+from robots.models.prbm import ChainLoads, SerialChain, damped_newton, is_stable, tension_inverse
 from solvers.errors import SolverError
 
 SLIDING = ("pull", "release", "none")
@@ -317,7 +317,7 @@ class SubsegmentModel(Model):
               self._last_q if warm and self._last_q is not None else np.zeros(self.chain.n))
         out = damped_newton(fun, q0, tol, max_iter=100, max_step=0.2)
         steps = 0
-        if not out.converged:
+        if not (out.converged and is_stable(out.state)):
             q = np.zeros(self.chain.n)
             for steps, lam in enumerate(np.linspace(0.1, 1.0, 10), start=1):
                 cl_l = self._chain_loads(u * lam, loads, self._gravity(gravity) * lam, params, sliding)
