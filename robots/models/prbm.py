@@ -34,6 +34,7 @@ from typing import Any, Callable
 import casadi as ca
 import numpy as np
 import scipy.sparse as sp
+from scipy.linalg import lu_factor, lu_solve
 
 from robots.errors import ModelInputError
 from robots.models import register_model
@@ -206,6 +207,44 @@ class SerialChain:
         mask = self.rev_body <= self.point_body[point]
         return (_cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T @ self.C.T
 
+    def _element_hessian(self, kin: Kinematics, elements, ell, u, T, dTdl) -> tuple[np.ndarray, np.ndarray]:
+        """sum_e T_e d^2 l_e / dtheta^2 + dT_e/dl_e g_e g_e^T for elements from a (body A) to b
+        (body B), without the (E, n, 3) array of every d(h_b - h_a)/dtheta: revolutes proximal to
+        A rotate the element rigidly (d = z x (h_b - h_a), no length change), so their block is
+        sum w (l^2 z_i.z_k - (z_i.d)(z_k.d)) with suffix sums over A; only the few revolutes
+        between A and B ("local") need per-element terms, summed per group of elements."""
+        ia, ib = elements
+        key = (ia.tobytes(), ib.tobytes())
+        cache = getattr(self, "_element_cache", None)
+        if cache is None or cache[0] != key:
+            self._element_cache = cache = (key, _element_structure(self, ia, ib))
+        st = cache[1]
+        P, Z, O = kin.P, kin.Z, kin.O
+        d = P[ib] - P[ia]
+        w = T / ell
+        c = dTdl - w
+        nb = self.B + 1
+        c1 = np.zeros(nb)
+        np.add.at(c1, st["A"], w * ell**2)
+        Nb = np.zeros((nb, 3, 3))
+        np.add.at(Nb, st["A"], w[:, None, None] * d[:, :, None] * d[:, None, :])
+        cb = self.rev_body
+        c1s, Ns = _suffix_sum(c1)[cb], _suffix_sum(Nb)[cb]
+        Y = np.einsum("kab,kb->ka", Ns, Z) @ Z.T                 # Y[i, k] = (N_i z_i) . z_k
+        H = c1s[self._max_index] * (Z @ Z.T) - np.where(self._upper, Y.T, Y)
+        g = np.zeros((ell.size, self.n_rev))
+        for f, l, els in st["groups"]:
+            y = _cross(Z[None, f:l], P[ib[els]][:, None, :] - O[None, f:l])   # (e, k, 3): d h_b / d theta_k
+            gp = np.einsum("ekx,ex->ek", y, u[els])
+            g[els, f:l] = gp
+            H[f:l, f:l] += np.einsum("e,ekx,elx->kl", w[els], y, y) + np.einsum("e,ek,el->kl", c[els], gp, gp)
+            if f > 0:                                           # proximal x local
+                V = np.einsum("e,ekx->kx", w[els], _cross(d[els][:, None, :], y))
+                Bk = Z[:f] @ V.T
+                H[:f, f:l] += Bk
+                H[f:l, :f] += Bk.T
+        return H, g
+
     def evaluate(self, q: np.ndarray, stiffness: np.ndarray, loads: ChainLoads, jacobian: bool = True,
                  kin: Kinematics | None = None) -> ChainState:
         kin = kin or self.kinematics(q)
@@ -238,7 +277,7 @@ class SerialChain:
         r = stiffness * q - Q
         if not jacobian:
             return ChainState(r, None, kin, None, ell, T)
-        if loads.elements is not None and ell is not None:
+        if loads.elements is not None and ell is not None and dT_du is not None:
             ia, ib = loads.elements
             mb = cb[None, :] <= bodies[ib][:, None]
             ma = cb[None, :] <= bodies[ia][:, None]
@@ -258,6 +297,9 @@ class SerialChain:
         if np.any(Me):
             C = _cross(Me, Z) @ Z.T                            # C[i, k] = (M_i x z_i) . z_k
             H += np.where(self._lower_strict, C, 0.0)
+        if ell is not None and D is None:
+            H_el, g = self._element_hessian(kin, loads.elements, ell, u, T, dTdl)
+            H += H_el
         if D is not None:
             w = T / ell
             D2 = D.transpose(1, 0, 2).reshape(self.n_rev, -1)
@@ -275,15 +317,42 @@ class SerialChain:
         return ChainState(r, J, kin, g, ell, T)
 
 
+def _stable(out: NewtonOutcome, fun: Callable[[np.ndarray, bool], ChainState], check: bool) -> bool:
+    """is_stable at a converged solution; with ``check`` the Jacobian is evaluated there if the
+    last Newton steps were chord steps (so a cold solve is always checked)."""
+    if check and out.state.J is None:
+        out.state = fun(out.q, True)
+    return is_stable(out.state)
+
+
 def is_stable(state: ChainState) -> bool:
     """Whether an equilibrium is stable: the symmetric part of the Jacobian (the Hessian of the
     potential for conservative loads) is positive definite. Newton from a straight start can land
-    on an unstable (folded, snapped) equilibrium of a strongly loaded chain; callers retry then."""
+    on an unstable (folded, snapped) equilibrium of a strongly loaded chain; callers retry then.
+    A state without its Jacobian (reached by chord steps from a nearby solution) counts as stable."""
+    if state.J is None:
+        return True
     try:
         np.linalg.cholesky(0.5 * (state.J + state.J.T))
         return True
     except np.linalg.LinAlgError:
         return False
+
+
+def _element_structure(chain: "SerialChain", ia: np.ndarray, ib: np.ndarray) -> dict:
+    """Index sets of the two-point elements, built once: each element's "local" revolutes (those
+    between its two bodies, which move b but not a) form a contiguous range [f, l) of revolute
+    indices; elements are grouped by range (all tendon segments of one subsegment share it)."""
+    A, B = chain.point_body[ia], chain.point_body[ib]
+    if np.any(A > B):
+        raise ValueError("two-point elements must run from the proximal point (a) to the distal one (b)")
+    first = np.searchsorted(chain.rev_body, A, side="right")      # revolutes with body <= A precede
+    last = np.searchsorted(chain.rev_body, B, side="right")
+    groups: dict[tuple[int, int], list[int]] = {}
+    for e, (f, l) in enumerate(zip(first, last)):
+        if l > f:
+            groups.setdefault((int(f), int(l)), []).append(e)
+    return {"A": A, "groups": [(f, l, np.array(els, dtype=int)) for (f, l), els in sorted(groups.items())]}
 
 
 @dataclass
@@ -294,44 +363,66 @@ class NewtonOutcome:
     iterations: int
     residual: float
     message: str = ""
+    lu: Any = None
 
 
 def damped_newton(fun: Callable[[np.ndarray, bool], ChainState], q0: np.ndarray, tol: float,
-                  max_iter: int = 60, max_step: float = 0.5) -> NewtonOutcome:
-    """Newton on r(q) = 0 with the exact Jacobian, steps capped at ``max_step`` rad per
-    coordinate and backtracking on the max-norm of r (trial points without the Jacobian).
-    ``fun(q, jacobian)`` evaluates the chain. The returned state carries the Jacobian at the
-    solution (for sensitivities)."""
+                  max_iter: int = 60, max_step: float = 0.5, lu=None) -> NewtonOutcome:
+    """Newton on r(q) = 0 with the exact Jacobian, steps capped at ``max_step`` rad per coordinate,
+    backtracking on the max-norm of r (trial points without the Jacobian). ``fun(q, jacobian)``
+    evaluates the chain.
+
+    A factorisation (``lu``, e.g. from the previous, nearby solve) is reused for chord steps,
+    residual evaluations only, while they shrink the residual at least 4x per step; a fresh
+    Jacobian is evaluated and factored otherwise. The outcome's ``lu`` is the last factorisation;
+    its state carries the Jacobian only when the last step was a fresh one (``state.J`` None
+    otherwise: callers needing sensitivities evaluate it at the solution)."""
     q = np.array(q0, dtype=float)
-    st = fun(q, True)
+    st = fun(q, lu is None)
     norm = float(np.max(np.abs(st.r))) if st.r.size else 0.0
+    fresh = False
     for it in range(max_iter + 1):
         if not np.isfinite(norm):
-            return NewtonOutcome(q, st, False, it, norm, "residual is not finite")
+            return NewtonOutcome(q, st, False, it, norm, "residual is not finite", lu)
         if norm <= tol:
-            return NewtonOutcome(q, st, True, it, norm)
+            return NewtonOutcome(q, st, True, it, norm, lu=lu)
         if it == max_iter:
             break
-        try:
-            step = np.linalg.solve(st.J, -st.r)
-        except np.linalg.LinAlgError:
-            return NewtonOutcome(q, st, False, it, norm, "singular Jacobian")
+        if lu is None:
+            if st.J is None:
+                st = fun(q, True)
+            try:
+                lu = lu_factor(st.J, check_finite=False)
+            except (ValueError, np.linalg.LinAlgError):
+                return NewtonOutcome(q, st, False, it, norm, "singular Jacobian")
+            fresh = True
+        step = lu_solve(lu, -st.r, check_finite=False)
         big = float(np.max(np.abs(step)))
+        if not np.isfinite(big):
+            return NewtonOutcome(q, st, False, it, norm, "singular Jacobian")
         if big > max_step:
             step *= max_step / big
+        if not fresh:                 # chord step with an older factorisation
+            st_try = fun(q + step, False)
+            norm_try = float(np.max(np.abs(st_try.r)))
+            if np.isfinite(norm_try) and norm_try < 0.25 * norm:
+                q, st, norm = q + step, st_try, norm_try
+            else:
+                lu = None
+            continue
         alpha = 1.0
         while True:
             q_try = q + alpha * step
-            r_try = fun(q_try, False).r
-            norm_try = float(np.max(np.abs(r_try)))
+            st_try = fun(q_try, False)
+            norm_try = float(np.max(np.abs(st_try.r)))
             if np.isfinite(norm_try) and (norm_try < (1.0 - 1e-4 * alpha) * norm or norm_try <= tol):
                 break
             alpha *= 0.5
             if alpha < 1e-6:
                 return NewtonOutcome(q, st, False, it, norm, "line search failed")
-        q, norm = q_try, norm_try
-        st = fun(q, True)
-    return NewtonOutcome(q, st, False, max_iter, norm, f"no convergence in {max_iter} iterations")
+        q, st, norm = q_try, st_try, norm_try
+        fresh = False                 # try the new point with this factorisation first
+    return NewtonOutcome(q, st, False, max_iter, norm, f"no convergence in {max_iter} iterations", lu)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -444,6 +535,7 @@ class PRBModel(Model):
         self.layout = self._make_layout(disks_per_section)
         self._build_chain()
         self._last_q: np.ndarray | None = None
+        self._last_lu = None
 
     # -- geometry ------------------------------------------------------------------------------
     @property
@@ -654,25 +746,26 @@ class PRBModel(Model):
         K = (self._k_bend + self._k_twist) * scale[self._coord_section]
         cl = self._chain_loads(u, loads, gravity, gscale)
         fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
-        tol = 1e-11 * float(np.max(K))
+        tol = 1e-13 * float(np.max(K))
         t0 = time.perf_counter()
+        lu = None
         if guess is not None:
             q0 = np.asarray(guess, dtype=float)
         elif warm and self._last_q is not None:
-            q0 = self._last_q
+            q0, lu = self._last_q, self._last_lu
         else:
             q0 = np.zeros(self.chain.n)
-        out = damped_newton(fun, q0, tol)
+        out = damped_newton(fun, q0, tol, lu=lu)
         steps = 0
-        if not (out.converged and is_stable(out.state)) and np.any(q0):
+        if not (out.converged and _stable(out, fun, lu is None)) and np.any(q0):
             out = damped_newton(fun, np.zeros(self.chain.n), tol)
-        if not (out.converged and is_stable(out.state)):
+        if not (out.converged and _stable(out, fun, True)):
             # from the straight rod in load steps: follows the stable branch that loading reaches
             out, steps = self._continuation(u, loads, gravity, gscale, K, tol)
         if not out.converged:
             raise SolverError(f"{self.robot.name}: PRB statics did not converge ({out.message}, residual "
                               f"{out.residual:.3g} N m); try smaller tensions or loads")
-        self._last_q = out.q.copy()
+        self._last_q, self._last_lu = out.q.copy(), out.lu
         out.state.info = {"seconds": time.perf_counter() - t0, "continuation_steps": steps,  # type: ignore[attr-defined]
                           "stable": is_stable(out.state)}
         return u, K, cl, out
@@ -702,7 +795,7 @@ class PRBModel(Model):
     def _solve(self, u, **options) -> tuple[NewtonOutcome, np.ndarray, np.ndarray]:
         """Equilibrium, tip position and d tip / d tension (implicit-function theorem)."""
         u, K, cl, out = self._equilibrium(u, **_solve_kwargs(options))
-        st = out.state
+        st = out.state if out.state.J is not None else self.chain.evaluate(out.q, K, cl, True)
         tip_point = self.layout.station_point[-1]
         Jp = self.chain.point_jacobian(st.kin, tip_point)
         dr_du = st.grad_length.T @ self._gain if st.grad_length is not None else -self._fc_lever

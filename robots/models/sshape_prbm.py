@@ -95,6 +95,7 @@ class SShapePRBModel(Model):
         self.R, self.a, self.b, self.N = bb["R"], bb["a"], bb["b"], bb["pivots"]
         self._build_chain()
         self._last_q: np.ndarray | None = None
+        self._last_lu = None
 
     @property
     def reference_length(self) -> float:
@@ -183,21 +184,22 @@ class SShapePRBModel(Model):
         K = np.full(self.N, self._K(params))
         cl = self._loads(u, loads)
         fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
+        lu = self._last_lu if guess is None and warm and self._last_q is not None else None
         q0 = np.asarray(guess, float) if guess is not None else (self._last_q if warm and self._last_q is not None
                                                                   else np.zeros(self.N))
-        out = damped_newton(fun, q0, 1e-12 * K[0])
+        out = damped_newton(fun, q0, 1e-12 * K[0], lu=lu)
         if not out.converged:
             out = damped_newton(fun, np.zeros(self.N), 1e-12 * K[0], max_iter=200, max_step=0.05)
         if not out.converged:
             raise SolverError(f"{self.robot.name}: S-shape PRB statics has no equilibrium at tensions {u.tolist()} N "
                               f"({out.message}): a hole-to-hole chord collapses, far beyond self-contact "
                               "(contact_force() gives the limit)")
-        self._last_q = out.q.copy()
+        self._last_q, self._last_lu = out.q.copy(), out.lu
         return u, K, out
 
     def _solve(self, u, **options):
         u, K, out = self._equilibrium(u, **_kw(options))
-        st = out.state
+        st = out.state if out.state.J is not None else self.chain.evaluate(out.q, K, self._loads(u, options.get("loads")), True)
         tip = self.station_point[-1]
         dq = -np.linalg.solve(st.J, st.grad_length.T @ self._gain)
         return out, st.kin.P[tip], self.chain.point_jacobian(st.kin, tip) @ dq

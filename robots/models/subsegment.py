@@ -30,7 +30,7 @@ from robots.errors import ModelInputError
 from robots.models import register_model
 from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
-from robots.models.prbm import ChainLoads, SerialChain, damped_newton, is_stable, tension_inverse
+from robots.models.prbm import ChainLoads, SerialChain, _stable, damped_newton, tension_inverse
 from solvers.errors import SolverError
 
 SLIDING = ("pull", "release", "none")
@@ -75,6 +75,7 @@ class SubsegmentModel(Model):
         self._springs_override = springs
         self._build()
         self._last_q: np.ndarray | None = None
+        self._last_lu = None
 
     @property
     def reference_length(self) -> float:
@@ -313,11 +314,12 @@ class SubsegmentModel(Model):
         fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
         tol = 1e-12 * max(1.0, float(np.max(u)) * 0.05)
         t0 = time.perf_counter()
+        lu = self._last_lu if guess is None and warm and self._last_q is not None else None
         q0 = (np.asarray(guess, float) if guess is not None else
               self._last_q if warm and self._last_q is not None else np.zeros(self.chain.n))
-        out = damped_newton(fun, q0, tol, max_iter=100, max_step=0.2)
+        out = damped_newton(fun, q0, tol, max_iter=100, max_step=0.2, lu=lu)
         steps = 0
-        if not (out.converged and is_stable(out.state)):
+        if not (out.converged and _stable(out, fun, lu is None)):
             q = np.zeros(self.chain.n)
             for steps, lam in enumerate(np.linspace(0.1, 1.0, 10), start=1):
                 cl_l = self._chain_loads(u * lam, loads, self._gravity(gravity) * lam, params, sliding)
@@ -328,7 +330,7 @@ class SubsegmentModel(Model):
         if not out.converged:
             raise SolverError(f"{self.robot.name}: subsegment statics did not converge ({out.message}, residual "
                               f"{out.residual:.3g} N m); try smaller tensions")
-        self._last_q = out.q.copy()
+        self._last_q, self._last_lu = out.q.copy(), out.lu
         out.seconds = time.perf_counter() - t0  # type: ignore[attr-defined]
         out.continuation = steps  # type: ignore[attr-defined]
         out.loads = cl  # type: ignore[attr-defined]
@@ -336,7 +338,9 @@ class SubsegmentModel(Model):
 
     def _solve(self, u, **options):
         u, out = self._equilibrium(u, **_kw(options))
-        st = out.state
+        st = out.state if out.state.J is not None else self.chain.evaluate(
+            out.q, self._k_lateral * self._params(options.get("params"))[1][np.repeat(self.sub_section, 2)],
+            out.loads, True)  # type: ignore[attr-defined]
         ns = self._n_spring
         sliding = options.get("sliding") or self.sliding
         mu = self._params(options.get("params"))[0]
