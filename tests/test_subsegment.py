@@ -170,3 +170,11 @@ def test_chain_jacobian_with_friction(robot):
         fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r - model.chain.evaluate(q - h * e, K, cl, False).r)
                               / (2 * h) for e in np.eye(model.chain.n)])
         assert np.max(np.abs(J - fd)) < 1e-6 * np.max(np.abs(fd))
+
+
+def test_joint_configuration_round_trip(robot):
+    model = get_model("subsegment", robot)
+    theta = np.linspace(0.05, 0.5, 10)
+    phi = np.linspace(-2.5, 2.5, 10)
+    got_theta, got_phi = model.subsegment_angles_of(model.configuration(theta, phi))
+    assert np.allclose(got_theta, theta, atol=1e-12) and np.allclose(got_phi, phi, atol=1e-12)

@@ -1,8 +1,9 @@
 """Static model of the tendon-driven quasi-continuum robot with nonconstant subsegment stiffness
 (seed 004), and its static-to-kinematic map.
 
-Each subsegment is a rigid body hinged to the previous one by a universal joint (two revolute
-coordinates, x then y of the lower disk frame, at ``joint_position`` of the subsegment length).
+Each subsegment is a rigid body hinged to the previous one by a universal joint at
+``joint_position`` of the subsegment length, with two bending coordinates (about x and y of the
+lower disk frame) composed twist-free as seed 004's (phi, theta) screw kinematics assume.
 Backbone coil springs join the two disks on the spring circle: each is an axial spring
 k = G d^4 / (8 D^3 n) between its attachment points (so stretching on the convex side and
 compression on the concave side make the bending moment, seed 004 eqs. 18-21) plus its lateral
@@ -43,10 +44,32 @@ def _angle_between(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.arctan2(np.sqrt(np.einsum("ex,ex->e", x, x)), c)
 
 
+# a subsegment's joint: bending a about x and b about y as the symmetric split Rx(a/2) Ry(b) Rx(a/2),
+# the twist-free (phi, theta) bend of seed 004's screw-theory kinematics (R = exp(theta [w]), w in the
+# disk plane) to third order; a plain Cardan product Rx(a) Ry(b) would twist each disk by ~ab/2
+JOINT = ((0, 0, 0.5), (1, 1, 1.0), (0, 0, 0.5))
+
+
+def _joint_normal(a: float, b: float) -> np.ndarray:
+    ca_, sa_ = math.cos(0.5 * a), math.sin(0.5 * a)
+    return np.array([ca_ * math.sin(b), -sa_ * ca_ * (1 + math.cos(b)), ca_ * ca_ * math.cos(b) - sa_ * sa_])
+
+
 def universal_joint_angles(theta: float, phi: float) -> tuple[float, float]:
-    """Universal-joint coordinates (about x, then y) that tilt the distal disk normal by theta in
-    the bending plane phi: z = (cos phi sin theta, sin phi sin theta, cos theta)."""
-    return math.atan2(-math.sin(phi) * math.sin(theta), math.cos(theta)), math.asin(math.cos(phi) * math.sin(theta))
+    """Joint coordinates (a, b) that tilt the distal disk normal by theta in the bending plane
+    phi, z = (cos phi sin theta, sin phi sin theta, cos theta) (Newton on the two in-plane
+    components from the small-angle guess a = -theta sin phi, b = theta cos phi)."""
+    target = np.array([math.cos(phi) * math.sin(theta), math.sin(phi) * math.sin(theta)])
+    x = np.array([-theta * math.sin(phi), theta * math.cos(phi)])
+    for _ in range(30):
+        f = _joint_normal(*x)[:2] - target
+        if np.max(np.abs(f)) < 1e-14:
+            break
+        h = 1e-7
+        J = np.column_stack([(_joint_normal(*(x + h * e))[:2] - _joint_normal(*(x - h * e))[:2]) / (2 * h)
+                             for e in np.eye(2)])
+        x = x - np.linalg.solve(J, f)
+    return float(x[0]), float(x[1])
 
 
 @register_model("subsegment", summary="TDQCR subsegment statics: universal joints, coil springs, gravity, capstan friction (seed 004)")
@@ -102,7 +125,7 @@ class SubsegmentModel(Model):
                 spring = self._springs_override or springs[i]
                 ell, f = sec["subsegment_length"], sec["joint_position"]
                 offsets.append((0.0, 0.0, prev_disk_z + f * ell))
-                axes.append((0, 1))
+                axes.append(JOINT)
                 b = len(offsets)
                 joint_point.append(len(body_of))
                 body_of.append(b)
