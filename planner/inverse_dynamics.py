@@ -164,8 +164,8 @@ def _check_inputs(times, tip_targets) -> tuple[np.ndarray, np.ndarray]:
 
 
 def inverse_dynamics(model_or_robot, times, tip_targets, limits: TensionLimits | None = None,
-                     mode: str = "per-step", dt: float | None = None, smoothness: float = 1.0,
-                     max_iterations: int = 6, progress=None, **model_options) -> InverseDynamicsResult:
+                     mode: str = "per-step", dt: float | None = None, smoothness: float = 1e-2,
+                     max_iterations: int = 4, progress=None, **model_options) -> InverseDynamicsResult:
     """Tensions that make the tip follow ``tip_targets`` (N, 3; NaN = free axis) at ``times`` (s).
 
     ``model_or_robot``: a :class:`CosseratDynamics`, a statics :class:`CosseratModel` (its
@@ -173,7 +173,8 @@ def inverse_dynamics(model_or_robot, times, tip_targets, limits: TensionLimits |
     the description's (preload, maximum, rate). ``dt``: the step of the implicit scheme (default
     the spacing of ``times``, which must then be uniform; otherwise targets are interpolated onto
     a uniform grid). The robot starts at rest in the static equilibrium that puts the tip on the
-    first target. ``smoothness`` weights the second differences of the tensions (horizon mode).
+    first target. Horizon mode: ``smoothness`` weights the reference's acceleration against its
+    distance from the demand; ``max_iterations`` bounds the outer iterations.
     Raises :class:`PlanningError` when even the start is unreachable within the limits."""
     if mode not in MODES:
         raise RequestError(f"inverse dynamics mode '{mode}' unknown; allowed: {', '.join(MODES)}")
@@ -183,12 +184,11 @@ def inverse_dynamics(model_or_robot, times, tip_targets, limits: TensionLimits |
     robot = dyn.robot
     limits = limits or TensionLimits.of(robot)
     limits.check(robot)
-    t0 = time.perf_counter()
-    per = _per_step(dyn, times, targets, limits, progress)
-    per.stats["seconds_per_step_mode"] = time.perf_counter() - t0
+    exact = _exact(dyn, times, targets, limits, progress)
+    per = _rate_limited(dyn, exact, limits)
     if mode == "per-step":
         return per
-    return _horizon(dyn, per, limits, smoothness, max_iterations, progress)
+    return _horizon(dyn, exact, per, limits, smoothness, max_iterations, progress)
 
 
 def _initial_state(dyn: CosseratDynamics, target: np.ndarray, limits: TensionLimits) -> DynamicState:
@@ -201,8 +201,10 @@ def _initial_state(dyn: CosseratDynamics, target: np.ndarray, limits: TensionLim
     return dyn.rest_state(res.actuation)
 
 
-def _per_step(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, limits: TensionLimits,
-              progress=None) -> InverseDynamicsResult:
+def _exact(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, limits: TensionLimits,
+           progress=None) -> InverseDynamicsResult:
+    """Seed 001's per-step inverse within the tension range (no rate limit): the tip constraint
+    joins every step's BVP. Where a target is out of reach the closest reachable tip is taken."""
     n, N = dyn.n_t, times.size
     lo, hi = limits.min_tension, limits.max_tension
     span = np.maximum(hi - lo, 1e-9)
@@ -215,11 +217,7 @@ def _per_step(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, lim
     iters = factorisations = 0
     wall = time.perf_counter()
     for k in range(1, N):
-        step_lo, step_hi = lo, hi
-        if limits.max_rate is not None:
-            step_lo = np.maximum(lo, state.tensions - limits.max_rate * dyn.dt)
-            step_hi = np.minimum(hi, state.tensions + limits.max_rate * dyn.dt)
-        state, info = dyn.inverse_step(state, targets[k], step_lo, step_hi, p, effort_lo=lo, span=span)
+        state, info = dyn.inverse_step(state, targets[k], lo, hi, p, effort_lo=lo, span=span)
         tensions[k], tips[k] = state.tensions, dyn.tip(state)
         statuses.append(info.status)
         iters += info.iterations
@@ -228,18 +226,43 @@ def _per_step(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, lim
             progress.update(1)
     wall = time.perf_counter() - wall
     err = tracking_error(tips, targets)
-    limited = sum(s != "ok" for s in statuses)
-    status = "ok" if limited == 0 else "limited"
-    msg = "" if limited == 0 else (f"{limited} of {N - 1} steps could not meet the target within the tension "
-                                   f"limits (largest tracking error {err.max() * 1e3:.3g} mm at t = "
-                                   f"{times[int(np.argmax(err))]:.3g} s)")
+    unreachable = sum(s != "ok" for s in statuses)
+    msg = "" if not unreachable else (
+        f"{unreachable} of {N - 1} steps could not meet the target within the tension range (largest tracking "
+        f"error {err.max() * 1e3:.3g} mm at t = {times[int(np.argmax(err))]:.3g} s)")
     steps = max(N - 1, 1)
     return InverseDynamicsResult(
-        "per-step", times, targets, tensions, tips, status, err, statuses,
+        "per-step", times, targets, tensions, tips, "ok" if not unreachable else "limited", err, statuses,
         {"dt": dyn.dt, "steps": N - 1, "seconds": wall, "ms_per_step": 1e3 * wall / steps,
          "real_time_factor": (times[-1] - times[0]) / wall if wall > 0 else float("inf"),
-         "iterations_per_step": iters / steps, "factorisations": factorisations,
-         "scheme": dyn.time_scheme.name, "alpha": dyn.time_scheme.alpha}, msg)
+         "iterations_per_step": iters / steps, "factorisations": factorisations, "unreachable_steps": unreachable,
+         "rate_limited_steps": 0, "scheme": dyn.time_scheme.name, "alpha": dyn.time_scheme.alpha}, msg)
+
+
+def _rate_limited(dyn: CosseratDynamics, exact: InverseDynamicsResult, limits: TensionLimits) -> InverseDynamicsResult:
+    """The per-step plan under a rate limit: the exact plan's tensions through a rate limiter,
+    replayed for the tips where it binds. (Limiting inside each step instead makes a greedy
+    controller: at dt ~ 1/omega a step's reachable tips are set by inertia, and chasing the
+    target within them chatters.)"""
+    if limits.max_rate is None:
+        return exact
+    N = exact.times.size
+    limited = exact.tensions.copy()
+    step = limits.max_rate * dyn.dt
+    for k in range(1, N):
+        limited[k] = np.clip(exact.tensions[k], limited[k - 1] - step, limited[k - 1] + step)
+    hit = np.any(np.abs(limited - exact.tensions) > 1e-12, axis=1)
+    if not hit.any():
+        return exact
+    tips = dyn.simulate(exact.times, limited).tips
+    err = tracking_error(tips, exact.targets)
+    statuses = ["rate-limited" if h else s for h, s in zip(hit, exact.statuses)]
+    msg = (exact.message + "; " if exact.message else "") + (
+        f"the tension rate limit binds at {int(hit.sum())} of {N - 1} steps (largest tracking error "
+        f"{err.max() * 1e3:.3g} mm at t = {exact.times[int(np.argmax(err))]:.3g} s; the horizon mode anticipates)")
+    stats = dict(exact.stats, rate_limited_steps=int(hit.sum()))
+    return InverseDynamicsResult("per-step", exact.times, exact.targets, limited, tips, "limited", err, statuses,
+                                 stats, msg)
 
 
 def tracking_error(tips: np.ndarray, targets: np.ndarray) -> np.ndarray:
@@ -249,111 +272,119 @@ def tracking_error(tips: np.ndarray, targets: np.ndarray) -> np.ndarray:
 
 
 # -- horizon ------------------------------------------------------------------------------------
-def _static_compliance(dyn: CosseratDynamics, tensions: np.ndarray, axes: np.ndarray, every: int = 10) -> np.ndarray:
-    """d tip / d tension (N, n_axes, n) of the statics along a tension sequence, evaluated every
-    ``every`` samples and interpolated: the response of a slow rod to a sustained change. (A time
-    step's own sensitivity is not: at dt ~ 1/omega inertia dominates it.)"""
-    N = tensions.shape[0]
+def _reference_gain(dyn: CosseratDynamics, tensions: np.ndarray, lo: np.ndarray, axes: np.ndarray,
+                    every: int = 10) -> np.ndarray:
+    """d tension / d reference (N, n, n_axes) of the least-effort inverse with the plan's active
+    set (tendons at their minimum stay there), from the static tip compliance every ``every``
+    samples, interpolated: how a slow change of the reference moves the tensions. (A step's own
+    sensitivity is not it: at dt ~ 1/omega inertia dominates a single step.)"""
+    N, n = tensions.shape
     picks = np.unique(np.append(np.arange(0, N, every), N - 1))
-    J = np.array([dyn.statics.tip_jacobian(tensions[k])[axes] for k in picks])
-    out = np.empty((N, axes.size, tensions.shape[1]))
-    for a in range(axes.size):
-        for i in range(tensions.shape[1]):
-            out[:, a, i] = np.interp(np.arange(N), picks, J[:, a, i])
+    gains = []
+    for k in picks:
+        C = dyn.statics.tip_jacobian(tensions[k])[axes]                     # (na, n)
+        free = tensions[k] > lo + 1e-9
+        T = np.zeros((n, axes.size))
+        if free.any():
+            T[free] = np.linalg.pinv(C[:, free])
+        gains.append(T)
+    gains = np.array(gains)
+    out = np.empty((N, n, axes.size))
+    for i in range(n):
+        for a in range(axes.size):
+            out[:, i, a] = np.interp(np.arange(N), picks, gains[:, i, a])
     return out
 
 
-def _replay(dyn: CosseratDynamics, times: np.ndarray, tensions: np.ndarray) -> np.ndarray:
-    """Tips of the forward dynamics at the plan's own step, from rest at the first tensions."""
-    return dyn.simulate(times, tensions).tips
+def _horizon(dyn: CosseratDynamics, exact: InverseDynamicsResult, per: InverseDynamicsResult, limits: TensionLimits,
+             smoothness: float, max_iterations: int, progress=None) -> InverseDynamicsResult:
+    """One optimisation over the horizon, in the tip *reference* fed to the exact per-step
+    inverse (which meets any reachable reference exactly, dynamics included), so the tracking
+    error is linear in the unknowns:
 
+        min  sum |r_k - target_k|^2 / L^2 + smoothness sum |r_k''|^2 t_ref^4 / L^2   (mean over k)
+        s.t. min <= tension_k(r) <= max,  |tension_k(r) - tension_{k-1}(r)| <= rate dt,
 
-def _horizon(dyn: CosseratDynamics, start: InverseDynamicsResult, limits: TensionLimits, smoothness: float,
-             max_iterations: int, progress=None) -> InverseDynamicsResult:
-    """Gauss-Newton over the whole horizon on the simulated tracking error; each linearised
-    subproblem is one sparse QP in all tensions of the horizon (plus tracking slacks), solved by
-    IPOPT:  min rho |s|^2 + smoothness |tension'' / span|^2 + effort |(tension - min) / span|^2
-    (averaged over the samples) s.t. e + C dtension = s, bounds, |tension'| <= rate."""
+    with tension(r) linearised about the current plan through the quasi-static gain
+    d tension / d r; IPOPT solves each sparse QP, the exact inverse re-solves the dynamics, and
+    the loop repeats until the limits hold. A final rate limiter removes what the linearisation
+    left (replayed when it acts)."""
     import scipy.sparse as sp
 
-    times, targets = start.times, start.targets
-    N, n = start.tensions.shape
+    t_wall = time.perf_counter()
+    times, targets = exact.times, exact.targets
+    N, n = exact.tensions.shape
     axes = np.flatnonzero(np.isfinite(targets[0]))
     na = axes.size
     lo, hi = limits.min_tension, limits.max_tension
-    span = np.maximum(hi - lo, 1e-9)
     L, dt = dyn.L, dyn.dt
     rate = limits.max_rate
-    tau = start.tensions.copy()
-    if rate is not None:      # a per-step plan meets the rate limit; rounding must not break it
-        for k in range(1, N):
-            tau[k] = np.clip(tau[k], tau[k - 1] - rate * dt, tau[k - 1] + rate * dt)
-    tau = np.clip(tau, lo, hi)
-    m = N - 1                 # tensions 1..N-1 vary; the robot starts at rest at tensions[0]
-    nv = m * n
-    rho, effort = 1e10, 1e-2
-    t_ref = 1.0               # s: tension'' is measured in spans per t_ref^2
-    I_n = sp.identity(n, format="csr")
+    stats = dict(exact.stats)
+    if per.status == "ok":          # no limit binds: the per-step plan is already the optimum
+        stats.update({"horizon_iterations": 0, "horizon_seconds": time.perf_counter() - t_wall})
+        return InverseDynamicsResult("horizon", times, targets, per.tensions, per.tips, "ok", per.tracking_error,
+                                     per.statuses, stats, "")
+    m = N - 1
+    t_ref = 1.0
     D2 = sp.diags([1.0, -2.0, 1.0], [0, 1, 2], shape=(max(N - 2, 0), N)).tocsr()
     D1 = sp.diags([-1.0, 1.0], [0, 1], shape=(N - 1, N)).tocsr()
-    B = sp.kron(D2[:, 1:], I_n).tocsr() * (t_ref / dt) ** 2          # y -> tension''/span
-    R = (sp.kron(D1[:, 1:], I_n) @ sp.diags(np.tile(span, m))).tocsr()  # y -> tension differences (N)
-    wall = time.perf_counter()
-    history, qp_stats = [], []
-    best = None
-    tips = start.tips
-    for it in range(max_iterations + 1):
-        if it > 0:
-            tips = _replay(dyn, times, tau)
-        err = tracking_error(tips, targets)
-        history.append(float(np.max(err)))
-        if best is None or history[-1] < best[0] - 1e-12:
-            best = (history[-1], tau.copy(), tips.copy(), err.copy())
-        if it == max_iterations or (it > 1 and history[-1] > 0.9 * min(history[:-1])):
-            break
-        e = (tips[1:, axes] - targets[1:, axes]).reshape(-1) / L                     # (m na,)
-        C = _static_compliance(dyn, tau, axes)[1:]                                    # (m, na, n)
-        A = sp.block_diag([sp.csr_matrix(C[k] * span[None, :] / L) for k in range(m)], format="csr")
-        x0 = ((tau[1:] - lo) / span).reshape(-1)
-        c2 = (sp.kron(D2, I_n) @ tau.reshape(-1)) / np.tile(span, max(N - 2, 0)) * (t_ref / dt) ** 2
-        # variables v = [y (nv), s (m na)]; objective 1/2 v^T H v + g^T v (scaled by 1/m)
-        Hy = 2.0 * (smoothness * (B.T @ B) + effort * sp.identity(nv)) / m
-        Hs = 2.0 * rho * sp.identity(m * na) / m
-        H = sp.block_diag([Hy, Hs], format="csc")
-        g = np.concatenate([2.0 * (smoothness * (B.T @ c2) + effort * x0) / m, np.zeros(m * na)])
-        G_eq = sp.hstack([A, -sp.identity(m * na)], format="csr")                    # A y - s = -e
-        rows, lbg, ubg = [G_eq], [-e], [-e]
+    I_a = sp.identity(na, format="csr")
+    S2 = sp.kron(D2[:, 1:], I_a).tocsr() * (t_ref / dt) ** 2 / L        # delta r -> r'' t_ref^2 / L
+    ref = targets[:, axes].copy()                                       # r_0 stays the first target
+    plan = exact
+    history = [per.max_tracking_error]
+    qp_stats = []
+    best, best_err = per, per.tracking_error
+    margin = 0.98                        # the linearised rate constraint, a little inside the limit
+    for it in range(max_iterations):
+        tau = plan.tensions
+        T = _reference_gain(dyn, tau, lo, axes)[1:]                     # (m, n, na)
+        G = sp.block_diag([sp.csr_matrix(T[k]) for k in range(m)], format="csr")   # delta r -> delta tension
+        e = (ref[1:] - targets[1:, axes]).reshape(-1) / L
+        c2 = (sp.kron(D2, I_a) @ ref.reshape(-1)) * (t_ref / dt) ** 2 / L
+        H = 2.0 * (sp.identity(m * na) / L**2 + smoothness * (S2.T @ S2)) / m
+        g = 2.0 * (e / L + smoothness * (S2.T @ c2)) / m
+        rows, lbg, ubg = [G], [lo[None, :] - tau[1:]], [hi[None, :] - tau[1:]]
         if rate is not None:
+            R = (sp.kron(D1[:, 1:], sp.identity(n)) @ G).tocsr()
             base = np.diff(tau, axis=0).reshape(-1)
-            lim = np.tile(rate * dt, N - 1)
-            rows.append(sp.hstack([R, sp.csr_matrix((R.shape[0], m * na))], format="csr"))
+            lim = np.tile(margin * rate * dt, N - 1)
+            rows.append(R)
             lbg.append(-lim - base)
             ubg.append(lim - base)
-        trust = 0.25
-        lbx = np.concatenate([np.maximum(-x0, -trust), np.full(m * na, -np.inf)])
-        ubx = np.concatenate([np.minimum(1.0 - x0, trust), np.full(m * na, np.inf)])
-        v, st = _solve_qp(H, g, lbx, ubx, sp.vstack(rows, format="csr"), np.concatenate(lbg), np.concatenate(ubg))
+        trust = 0.05 * L
+        v, st = _solve_qp(H, g, np.full(m * na, -trust), np.full(m * na, trust), sp.vstack(rows, format="csr"),
+                          np.concatenate([x.reshape(-1) for x in lbg]), np.concatenate([x.reshape(-1) for x in ubg]))
         qp_stats.append(st)
-        tau = tau.copy()
-        tau[1:] = lo + span * np.clip((x0 + v[:nv]).reshape(m, n), 0.0, 1.0)
-        if rate is not None:
-            for k in range(1, N):
-                tau[k] = np.clip(tau[k], tau[k - 1] - rate * dt, tau[k - 1] + rate * dt)
-        tau = np.clip(tau, lo, hi)
+        ref = ref.copy()
+        ref[1:] += v.reshape(m, na)
+        ref_targets = targets.copy()
+        ref_targets[:, axes] = ref
+        plan = _exact(dyn, times, ref_targets, limits)
         if progress is not None:
             progress.update(1)
-    wall = time.perf_counter() - wall
-    max_err, tau, tips, err = best
-    tol = 1e-6
-    status = "ok" if max_err <= tol else "limited"
-    msg = "" if status == "ok" else (f"largest tracking error {max_err * 1e3:.3g} mm at t = "
-                                     f"{times[int(np.argmax(err))]:.3g} s (tension or rate limits)")
-    stats = dict(start.stats)
-    stats.update({"horizon_seconds": wall, "horizon_iterations": len(history) - 1, "max_error_history_m": history,
-                  "qp": qp_stats, "smoothness": smoothness,
-                  "per_step_max_error_m": start.max_tracking_error})
-    return InverseDynamicsResult("horizon", times, targets, tau, tips, status, err,
-                                 ["ok" if x <= tol else "limited" for x in err], stats, msg)
+        # what the linearisation left of a rate violation goes through the rate limiter
+        cand = _rate_limited(dyn, InverseDynamicsResult("per-step", times, targets, plan.tensions, plan.tips,
+                                                        plan.status, tracking_error(plan.tips, targets),
+                                                        plan.statuses, plan.stats, ""), limits)
+        cand_err = tracking_error(cand.tips, targets)
+        history.append(float(np.max(cand_err)))
+        improved = history[-1] < float(np.max(best_err)) * (1 - 1e-3)
+        if improved:
+            best, best_err = cand, cand_err
+        if cand.stats.get("rate_limited_steps", 0) == 0 or not improved:
+            break
+    final, err = best, best_err
+    wall = time.perf_counter() - t_wall
+    status = "ok" if float(np.max(err)) <= 1e-6 else "limited"
+    msg = "" if status == "ok" else (
+        f"largest tracking error {np.max(err) * 1e3:.3g} mm at t = {times[int(np.argmax(err))]:.3g} s "
+        f"(per-step: {per.max_tracking_error * 1e3:.3g} mm): the limits do not allow exact tracking")
+    stats.update({"horizon_seconds": wall, "horizon_iterations": len(qp_stats), "max_error_history_m": history,
+                  "qp": qp_stats, "smoothness": smoothness, "per_step_max_error_m": per.max_tracking_error,
+                  "rate_limited_steps": final.stats.get("rate_limited_steps", 0)})
+    return InverseDynamicsResult("horizon", times, targets, final.tensions, final.tips, status, err,
+                                 ["ok" if x <= 1e-6 else "limited" for x in err], stats, msg)
 
 
 def _solve_qp(H, g, lbx, ubx, A, lba, uba) -> tuple[np.ndarray, dict]:
@@ -370,7 +401,7 @@ def _solve_qp(H, g, lbx, ubx, A, lba, uba) -> tuple[np.ndarray, dict]:
     n = H.shape[0]
     x = ca.MX.sym("x", n)
     f = 0.5 * ca.dot(x, ca.mtimes(dm(H), x)) + ca.dot(ca.DM(g), x)
-    solver = ca.nlpsol("horizon_qp", "ipopt", {"x": x, "f": f, "g": ca.mtimes(dm(A), x)}, {
+    solver = ca.nlpsol("horizon_qp", "ipopt", {"x": x, "f": f, "g": ca.densify(ca.mtimes(dm(A), x))}, {
         "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-12,
         "ipopt.hessian_constant": "yes", "ipopt.jac_c_constant": "yes", "ipopt.jac_d_constant": "yes",
         "ipopt.max_iter": 300})

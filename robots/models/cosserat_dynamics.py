@@ -639,17 +639,18 @@ class CosseratDynamics:
         factorisations = 0
         fixed = state.active
         last = np.inf
-        status = "ok"
         it = 0
+        feasible, du_size = True, np.inf
         for it in range(1, max_iter + 1):
             G = newton.residual(w, p)
             gnorm = float(np.max(np.abs(G)))
             tip_err = float(np.max(np.abs(E @ w - tgt))) if axes.size else 0.0
-            # measure of the distance to a solution: residual and tip error, both ~ length units
-            err = max(gnorm, tip_err / L)
-            if gnorm <= self.tol and tip_err <= tol:
+            # converged: equilibrium holds and the tip is on target, or, where the target is out of
+            # reach within the bounds, the closest reachable tensions have stopped moving
+            if gnorm <= self.tol and (tip_err <= tol or (not feasible and du_size <= 1e-10)):
                 break
-            fresh = lu is None or S is None or err > 0.25 * last
+            err = max(gnorm, tip_err / L) if feasible else max(gnorm, du_size)
+            fresh = lu is None or S is None or (err > 0.25 * last and factorisations < 3)
             if fresh:
                 lu = newton.factor_at(newton.evaluate(w, p)[1])
                 if lu is None:
@@ -657,7 +658,6 @@ class CosseratDynamics:
                                       f"{state.t + self.dt:.4g} s")
                 S = lu.solve(-prob.dG_dact(w, p)[0].reshape(self.n_t, -1).T.copy())
                 factorisations += 1
-                self._qp_cache = {}
             last = err
             a = lu.solve(-G)
             if axes.size:
@@ -671,21 +671,20 @@ class CosseratDynamics:
                     fixed = None
                     du = bounded_least_squares(np.vstack([A, 1e-4 * np.diag(1.0 / span)]),
                                                np.concatenate([b, -1e-4 * (u - effort_lo) / span]), lo - u, hi - u)
-                    status = "unreachable"
-                else:
-                    status = "ok"
             else:
                 du = np.zeros(self.n_t)
             du = np.clip(u + du, lo, hi) - u
+            du_size = float(np.max(np.abs(du) / span))
             w = w + a + S @ du
             u = u + du
             p[act] = u
         else:
             G = newton.residual(w, p)
             gnorm = float(np.max(np.abs(G)))
-            if gnorm > 1e-8:
+            if gnorm > 1e-7:
                 raise SolverError(f"{self.robot.name}: inverse dynamics step to t = {state.t + self.dt:.4g} s did not "
                                   f"converge in {max_iter} iterations (residual {gnorm:.3g})")
+        status = "ok" if feasible else "unreachable"
         tip_err = float(np.linalg.norm(E @ w - tgt)) if axes.size else 0.0
         if tip_err > max(10 * tol, 1e-8):
             status = "unreachable"
