@@ -184,3 +184,13 @@ def test_prbm_suite_quick_passes():
 
     result = get_suite("prbm").run(quick=True)
     assert [c["name"] for c in result["cases"] if not c["pass"]] == []
+
+
+@pytest.mark.slow
+def test_bench_prbm_shape():
+    from planner.bench import get_bench
+
+    result = get_bench("prbm").run(repeats=3)
+    assert result["bench"] == "prbm" and result["figures"] and result["ratios"]
+    assert all(f["n"] >= 3 and f["median"] > 0 for f in result["figures"])
+    assert any("cosserat" in r["name"] for r in result["ratios"])

@@ -6,7 +6,9 @@ statics on the same robots.
   (eq. 57, % of the robot length) at 10 disks per segment, and the trends of Fig. 10 (error and
   compute time against the number of disks n = 1..13) and Fig. 11 (error against backbone stiffness
   0.1-10 EI under a planar and a transverse 0.5 N tip force, n = 10);
-* the built-in robots with 10 disks per section (seed001-tdcr, opencr-ftdcr-v4), no external load.
+* the built-in robots with 10 disks per section (seed001-tdcr, opencr-ftdcr-v4), no external load;
+* the passive SoRoSim rods under gravity and mid/tip wrenches against SoRoSim's own reference
+  shapes (../shared/data/sorosim-reference), when present.
 
 The Cosserat model has fully constrained tendons (Rucker-Webster). Like for like (Rao compares
 his PRB with a reference of the same tendon assumption), the PRB model with ``tendons =
@@ -181,10 +183,40 @@ def _robot_cases(progress) -> list[dict]:
     return out
 
 
+def _sorosim_cases(quick: bool, progress) -> list[dict]:
+    """Passive rods against SoRoSim's reference statics (gravity plus mid and tip wrenches): the
+    3R PRB backbone alone, against a solver it was not built from."""
+    from planner.validation import shared_path
+    from planner.validation.sorosim import ROD_FILES, read_statics
+    from robots.models.loads import PointLoad
+
+    base = shared_path("data", "sorosim-reference", "sorosim_statics")
+    if not base.is_dir():
+        return []
+    out = []
+    for key, (stem, robot_name) in ROD_FILES.items():
+        robot = load_robot(robot_name)
+        _, shapes = read_statics(base / f"{stem}_dataStatics.csv")
+        shapes = shapes[: (20 if quick else 100)]
+        model = get_model("prbm", robot, disks_per_section=10)
+        errors = []
+        for c in shapes:
+            loads = Loads(points=(PointLoad(robot.length / 2, tuple(c.mid_force), tuple(c.mid_moment)),
+                                  PointLoad(robot.length, tuple(c.tip_force), tuple(c.tip_moment))))
+            tip = model.forward([], loads=loads, gravity=c.gravity).tip_position
+            errors.append(100 * np.linalg.norm(tip - c.positions[-1]) / robot.length)
+        out.append(case(f"SoRoSim {key} rod, gravity + mid/tip wrenches, 3R PRB with 10 subsegments: max tip error "
+                        f"over {len(shapes)} reference shapes", float(np.max(errors)), "% of length", TARGET_PCT, "lower",
+                        mean_pct=float(np.mean(errors))))
+        progress.update(1, f"sorosim {key}")
+    return out
+
+
 def run(progress_factory=None, quick: bool = False) -> dict:
     from planner.progress import null_progress
 
-    total = (6 if quick else 13) + (3 if quick else 5) + 2
+    total = (6 if quick else 13) + (3 if quick else 5) + 4
     progress = progress_factory(total, "prbm") if progress_factory else null_progress()
-    cases = _rao_cases(quick, progress) + _stiffness_cases(quick, progress) + _robot_cases(progress)
+    cases = (_rao_cases(quick, progress) + _stiffness_cases(quick, progress) + _robot_cases(progress)
+             + _sorosim_cases(quick, progress))
     return suite_result(SUITE, cases)
