@@ -88,7 +88,7 @@ def _bound_report(model, u: np.ndarray, limits: ChannelLimits) -> list[str]:
 
 
 def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits: ChannelLimits,
-                     progress=None, displacement=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+                     progress=None, displacement=None, guess=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Inverse solutions at every path point, each warm-started from the previous one:
     (actuation, displacement or None, model tip) per point. ``displacement(u)`` (optional) is
     evaluated right after each solve, while the model's warm state is exactly that solution."""
@@ -96,7 +96,6 @@ def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits
     q = np.zeros((len(points), model.n_actuators))
     disp = np.zeros_like(q) if displacement else None
     tips = np.zeros((len(points), 3))
-    guess = None
     kwargs = {"bounds": (limits.lower, limits.upper)} if model.actuation == "tension" else {}
     for k, point in enumerate(points):
         target = TipTarget(np.nan_to_num(point), free_axes=free_axes)
@@ -154,20 +153,42 @@ def displacement_map(model, robot):
     return displacement
 
 
-def _predict(model, law, n: int, u: np.ndarray, waypoint_tips: np.ndarray | None) -> tuple[np.ndarray, int]:
-    """Model-predicted tip at every sample. The commanded values are a function of the path
-    parameter only (q = q(s(t))), so the predicted tip is too: forward solves at the midpoints
-    between waypoints (where interpolation of the actuator path matters), the inverse's own tips at
-    the waypoints, and a cubic spline in s through both, evaluated at every sample's s."""
-    if waypoint_tips is None:  # a model without tip output from its inverse: solve at the waypoints too
-        waypoint_tips = np.array([model.tip(q) for q in law.path_at(u)[:, :n]])
+def _midpoint_tips(model, law, n: int, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Forward solves at the midpoints between waypoints, on the interpolated actuator path: where
+    interpolating the actuator path between inverse solutions can make the tip leave the path."""
     mids = 0.5 * (u[:-1] + u[1:])
-    q_mid = law.path_at(mids)[:, :n]
-    mid_tips = np.array([model.tip(q) for q in q_mid])
+    return mids, np.array([model.tip(q) for q in law.path_at(mids)[:, :n]])
+
+
+def _predict(law, u: np.ndarray, waypoint_tips: np.ndarray, mids: np.ndarray, mid_tips: np.ndarray) -> np.ndarray:
+    """Model-predicted tip at every sample. The commands are a function of the path parameter only
+    (q = q(s(t))), so the predicted tip is too: the inverse's tips at the waypoints, forward solves
+    at the midpoints, and a cubic spline in s through both, evaluated at every sample's s."""
     s_all = np.concatenate([u, mids])
     order = np.argsort(s_all)
     spline = CubicSpline(s_all[order], np.vstack([waypoint_tips, mid_tips])[order], axis=0)
-    return spline(np.clip(law.s, 0.0, 1.0)), len(mids)
+    return spline(np.clip(law.s, 0.0, 1.0))
+
+
+def _time_law(request, u, q, disp, limits, disp_limits, names):
+    """One time law for every constrained coordinate: the model's channel, and displacements too."""
+    coords, lower, upper, vmax, amax = q, limits.lower, limits.upper, limits.rate, limits.accel
+    coord_names = [f"{n} {limits.name}" for n in names]
+    if disp is not None:
+        coords = np.hstack([q, disp])
+        lower, upper = np.r_[limits.lower, disp_limits.lower], np.r_[limits.upper, disp_limits.upper]
+        vmax, amax = np.r_[limits.rate, disp_limits.rate], np.r_[limits.accel, disp_limits.accel]
+        coord_names += [f"{n} displacement" for n in names]
+    try:
+        return time_parametrize(u, coords, vmax, amax, duration=request.duration, rate=request.rate,
+                                names=coord_names, lower=lower, upper=upper)
+    except InfeasibleError as exc:
+        raise PlanningError(str(exc), details={"constraint": exc.constraint, "where": exc.where,
+                                               "closest": exc.closest}) from None
+
+
+PATH_TOLERANCE = 2e-6   # m: largest model-predicted tip deviation between waypoints before refining
+REFINE_ROUNDS = 2
 
 
 def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Trajectory:
@@ -182,31 +203,47 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     names = model.actuator_names()
 
     t0 = time.perf_counter()
+    displacement = displacement_map(model, robot)
     with factory(len(points), "inverse statics along the path") as progress:
-        q, disp, tips = solve_along_path(model, points, u, path.free_axes, limits, progress,
-                                         displacement_map(model, robot))
-    check_range(names, q, limits, u)
+        q, disp, tips = solve_along_path(model, points, u, path.free_axes, limits, progress, displacement)
     disp_limits = displacement_limits(robot, request) if disp is not None else None
-    if disp is not None:
-        check_range(names, disp, disp_limits, u)
     timings["inverse_statics_s"] = time.perf_counter() - t0
-
-    # one time law for every constrained coordinate: the model's channel, and displacements too
-    t0 = time.perf_counter()
-    coords, lower, upper, vmax, amax = q, limits.lower, limits.upper, limits.rate, limits.accel
-    coord_names = [f"{n} {limits.name}" for n in names]
-    if disp is not None:
-        coords = np.hstack([q, disp])
-        lower, upper = np.r_[limits.lower, disp_limits.lower], np.r_[limits.upper, disp_limits.upper]
-        vmax, amax = np.r_[limits.rate, disp_limits.rate], np.r_[limits.accel, disp_limits.accel]
-        coord_names += [f"{n} displacement" for n in names]
-    try:
-        law = time_parametrize(u, coords, vmax, amax, duration=request.duration, rate=request.rate,
-                               names=coord_names, lower=lower, upper=upper)
-    except InfeasibleError as exc:
-        raise PlanningError(str(exc), details={"constraint": exc.constraint, "where": exc.where,
-                                               "closest": exc.closest}) from None
-    timings["time_law_s"] = time.perf_counter() - t0
+    timings["time_law_s"] = 0.0
+    n = len(names)
+    mask = np.array([0.0 if k in path.free_axes else 1.0 for k in range(3)])
+    added = 0
+    for round_ in range(REFINE_ROUNDS + 1):
+        check_range(names, q, limits, u)
+        if disp is not None:
+            check_range(names, disp, disp_limits, u)
+        t0 = time.perf_counter()
+        law = _time_law(request, u, q, disp, limits, disp_limits, names)
+        timings["time_law_s"] += time.perf_counter() - t0
+        t0 = time.perf_counter()
+        mids, mid_tips = _midpoint_tips(model, law, n, u)
+        timings["prediction_s"] = timings.get("prediction_s", 0.0) + time.perf_counter() - t0
+        deviation = np.linalg.norm(np.nan_to_num(mid_tips - path.at(mids)) * mask, axis=1)
+        bad = deviation > PATH_TOLERANCE
+        if not np.any(bad) or round_ == REFINE_ROUNDS:
+            break
+        # waypoints where interpolating the commands lets the tip stray: solve there too
+        t0 = time.perf_counter()
+        new_u = mids[bad]
+        left = np.searchsorted(u, new_u) - 1
+        extra_q, extra_d, extra_tips = [], [], []
+        for uk, k in zip(new_u, left):
+            qk, dk, tk = solve_along_path(model, path.at([uk]), np.array([uk]), path.free_axes, limits,
+                                          None, displacement, guess=q[k])
+            extra_q.append(qk[0]), extra_tips.append(tk[0])
+            if dk is not None:
+                extra_d.append(dk[0])
+        order = np.argsort(np.concatenate([u, new_u]))
+        u = np.concatenate([u, new_u])[order]
+        q = np.vstack([q, extra_q])[order]
+        tips = np.vstack([tips, extra_tips])[order]
+        disp = np.vstack([disp, extra_d])[order] if disp is not None else None
+        added += new_u.size
+        timings["inverse_statics_s"] += time.perf_counter() - t0
 
     n = len(names)
     tq, tqd = law.q[:, :n], law.qd[:, :n]
@@ -220,7 +257,7 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     t0 = time.perf_counter()
     planned = path.at(law.s)
     if refinement == "none":
-        predicted, solves = _predict(model, law, n, u, tips)
+        predicted, solves = _predict(law, u, tips, mids, mid_tips), len(mids)
     else:  # the dynamics model's own prediction of the refined commands, every sample
         predicted, solves = dynamic_tips, len(tq)
     snaps = []
@@ -228,10 +265,9 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
         k = int(np.argmin(np.abs(law.t - t)))
         shape = model.forward(tq[k])
         snaps.append({"time": float(law.t[k]), "s": shape.s.tolist(), "positions": shape.positions.tolist()})
-    timings["prediction_s"] = time.perf_counter() - t0
+    timings["prediction_s"] = timings.get("prediction_s", 0.0) + time.perf_counter() - t0
     timings["total_s"] = time.perf_counter() - start
 
-    mask = np.array([0.0 if k in path.free_axes else 1.0 for k in range(3)])
     err = np.linalg.norm(np.nan_to_num(planned - predicted) * mask, axis=1)
     tension = model.actuation == "tension"
     positions = law.q[:, n:] if disp is not None else (None if tension else tq)
@@ -254,7 +290,9 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
               "prediction": {"forward_solves": solves, "method": "forward solves between waypoints + inverse "
                              "tips at waypoints, cubic spline in the path parameter" if refinement == "none"
                              else "Cosserat dynamics (implicit time stepping) at every sample"},
-              "time_law": {"grid_points": law.grid_points, "refinement": refinement}},
+              "time_law": {"grid_points": law.grid_points, "refinement": refinement},
+              "waypoints": {"requested": request.waypoints, "added_where_the_tip_strayed": added,
+                            "path_tolerance_m": PATH_TOLERANCE}},
     )
 
 
