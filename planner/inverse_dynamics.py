@@ -215,9 +215,11 @@ def _exact(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, limits
     tensions[0], tips[0] = state.tensions, dyn.tip(state)
     statuses = ["ok"]
     iters = factorisations = 0
+    step_seconds = np.zeros(N - 1)
     wall = time.perf_counter()
     for k in range(1, N):
         state, info = dyn.inverse_step(state, targets[k], lo, hi, p, effort_lo=lo, span=span)
+        step_seconds[k - 1] = info.seconds
         tensions[k], tips[k] = state.tensions, dyn.tip(state)
         statuses.append(info.status)
         iters += info.iterations
@@ -236,6 +238,7 @@ def _exact(dyn: CosseratDynamics, times: np.ndarray, targets: np.ndarray, limits
         {"dt": dyn.dt, "steps": N - 1, "seconds": wall, "ms_per_step": 1e3 * wall / steps,
          "real_time_factor": (times[-1] - times[0]) / wall if wall > 0 else float("inf"),
          "iterations_per_step": iters / steps, "factorisations": factorisations, "unreachable_steps": unreachable,
+         "step_seconds": step_seconds,
          "rate_limited_steps": 0, "scheme": dyn.time_scheme.name, "alpha": dyn.time_scheme.alpha}, msg)
 
 

@@ -1,0 +1,89 @@
+"""``crp validate seed001-paths``: the six demand paths of seed 001 on seed001-tdcr, planned by
+per-step inverse dynamics at 100 Hz (the paper's control rate) and then verified by an
+independent forward simulation of the planned tensions at a 4x finer time step (tensions
+interpolated linearly). The tracking error is the tip distance in the demand plane (x, y; the
+axis along the backbone is free, as in the paper) at every plan sample, in mm and in % of the
+0.113 m quadrant diagonal the paper reports against (Table 1: 4.5-9.3 % on hardware; the target
+here, 0.1 %, is for the model's own consistency). Every plan keeps every tension within
+[preload, max] and under the rate limit of the description.
+
+Time law: minimum-jerk, rest-to-rest along each straight piece (the robot stops at the square's
+and the S-shape's corners; the circle is one piece), over the paper's durations. A last case
+shows what the horizon mode is for: the circle under a rate limit it cannot meet step by step.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from planner.inverse_dynamics import TensionLimits, inverse_dynamics, timed_targets, verify
+from planner.paths import PRESETS, preset, preset_duration
+from planner.progress import null_progress
+from planner.validation import case, suite_result
+from robots.description import load_robot
+
+SUITE = "seed001-paths"
+SUMMARY = "Seed 001's six demand paths: inverse dynamics at 100 Hz, verified by forward replay at 400 Hz (target <= 0.1 % of 0.113 m)"
+DIAGONAL = 0.113
+TARGET_PCT = 0.1
+PATHS = ("horizontal", "vertical", "diagonal", "circle", "square", "s-shape")
+
+
+def path_check(robot, name: str, dt: float = 0.01, refine: int = 4, time_law: str = "min-jerk") -> dict:
+    times, targets = timed_targets(preset(name), preset_duration(name), dt, time_law)
+    limits = TensionLimits.of(robot)
+    plan = inverse_dynamics(robot, times, targets, limits, mode="per-step")
+    check = verify(plan, robot, refine=refine)
+    rates = np.abs(np.diff(plan.tensions, axis=0)) / dt
+    return {"path": name, "duration_s": float(times[-1]), "dt_s": dt, "replay_dt_s": check["dt"],
+            "status": plan.status, "max_error_mm": check["max_error_m"] * 1e3,
+            "rms_error_mm": check["rms_error_m"] * 1e3, "max_error_pct": 100 * check["max_error_m"] / DIAGONAL,
+            "plan_max_error_mm": plan.max_tracking_error * 1e3, "min_tension_N": float(plan.tensions.min()),
+            "preload_N": float(limits.min_tension.min()), "max_tension_N": float(plan.tensions.max()),
+            "max_rate_N_per_s": float(rates.max()),
+            "rate_limit_N_per_s": None if limits.max_rate is None else float(limits.max_rate.min()),
+            "ms_per_step": plan.stats["ms_per_step"], "replay_ms_per_step": check["ms_per_step"]}
+
+
+def horizon_check(robot, rate: float = 0.8, dt: float = 0.01) -> dict:
+    """The circle with a rate limit below what it needs (~1 N/s): per-step (rate limiter on the
+    exact plan) vs horizon (anticipates), both verified by forward replay."""
+    times, targets = timed_targets(preset("circle"), preset_duration("circle"), dt)
+    limits = TensionLimits.of(robot, max_rate=rate)
+    out = {"rate_limit_N_per_s": rate}
+    for mode in ("per-step", "horizon"):
+        plan = inverse_dynamics(robot, times, targets, limits, mode=mode)
+        check = verify(plan, robot, refine=2)
+        out[mode] = {"max_error_mm": check["max_error_m"] * 1e3, "plan_max_error_mm": plan.max_tracking_error * 1e3,
+                     "max_rate_N_per_s": float(np.max(np.abs(np.diff(plan.tensions, axis=0))) / dt),
+                     "min_tension_N": float(plan.tensions.min()), "status": plan.status}
+    return out
+
+
+def run(progress_factory=None, quick: bool = False) -> dict:
+    robot = load_robot("seed001-tdcr")
+    paths = ("horizontal", "circle", "square") if quick else PATHS
+    dt, refine = (0.02, 2) if quick else (0.01, 4)
+    factory = progress_factory or (lambda total, label: null_progress(total, label))
+    rows, cases = [], []
+    with factory(len(paths) + 1, "seed 001 paths") as progress:
+        for name in paths:
+            r = path_check(robot, name, dt, refine)
+            rows.append(r)
+            cases.append(case(f"{name}: max tip tracking error (forward replay at {r['replay_dt_s'] * 1e3:g} ms)",
+                              r["max_error_pct"], "% of 0.113 m", TARGET_PCT, "lower", mm=r["max_error_mm"]))
+            cases.append(case(f"{name}: smallest tension minus preload", r["min_tension_N"] - r["preload_N"], "N", 0.0,
+                              "higher"))
+            if r["rate_limit_N_per_s"] is not None:
+                cases.append(case(f"{name}: largest tension rate minus the limit",
+                                  r["max_rate_N_per_s"] - r["rate_limit_N_per_s"], "N/s", 0.0, "lower"))
+            progress.update(1)
+        h = horizon_check(robot)
+        progress.update(1)
+    cases.append(case("circle under a 0.8 N/s rate limit: horizon / per-step max tracking error (replayed)",
+                      h["horizon"]["max_error_mm"] / h["per-step"]["max_error_mm"], "", 1.0, "lower"))
+    cases.append(case("circle under a 0.8 N/s rate limit: horizon's largest rate minus the limit",
+                      h["horizon"]["max_rate_N_per_s"] - h["rate_limit_N_per_s"], "N/s", 1e-9, "lower"))
+    return suite_result(SUITE, cases, paths=rows, horizon=h, time_law="min-jerk per straight piece",
+                        table1_hardware_pct={"vertical": 6.61, "horizontal": 4.47, "diagonal": 7.06, "circle": 7.33,
+                                             "square": 9.27, "s-shape": 7.76})
