@@ -374,6 +374,7 @@ class CosseratDynamics:
         self.set_dt(dt)
         self._map_static()
         self._qp_key, self._qp_cache = None, {}
+        self._kappa, self._since_check = 1.0, 0    # chord contraction seen in inverse steps
 
     # -- set-up ------------------------------------------------------------------------------------
     def set_dt(self, dt: float) -> None:
@@ -647,9 +648,13 @@ class CosseratDynamics:
         last = np.inf
         it = 0
         feasible, du_size = True, np.inf
+        chord_from = None               # residual before the last chord step (for the contraction)
+        unverified = False
         for it in range(1, max_iter + 1):
             G = newton.residual(w, p)
             gnorm = float(np.max(np.abs(G)))
+            if chord_from is not None and chord_from > 0:
+                self._kappa = gnorm / chord_from
             tip_err = float(np.max(np.abs(E @ w - tgt))) if axes.size else 0.0
             # converged: equilibrium holds and the tip is on target, or, where the target is out of
             # reach within the bounds, the closest reachable tensions have stopped moving
@@ -684,12 +689,24 @@ class CosseratDynamics:
             w = w + a + S @ du
             u = u + du
             p[act] = u
+            # the tip is linear in w, so the step meets it exactly; the residual after a chord step
+            # is ~ kappa times the one before, kappa measured on a recent step. Skip the confirming
+            # evaluation when that is far below the tolerance (confirmed on every 4th step)
+            chord_from = None if fresh else gnorm
+            if (feasible and not fresh and self._since_check < 3 and self._kappa < 0.05
+                    and self._kappa * gnorm < 0.1 * self.tol):
+                self._since_check += 1
+                gnorm = self._kappa * gnorm
+                unverified = True
+                break
         else:
             G = newton.residual(w, p)
             gnorm = float(np.max(np.abs(G)))
             if gnorm > 1e-7:
                 raise SolverError(f"{self.robot.name}: inverse dynamics step to t = {state.t + self.dt:.4g} s did not "
                                   f"converge in {max_iter} iterations (residual {gnorm:.3g})")
+        if not unverified:
+            self._since_check = 0
         status = "ok" if feasible else "unreachable"
         tip_err = float(np.linalg.norm(E @ w - tgt)) if axes.size else 0.0
         if tip_err > max(10 * tol, 1e-8):

@@ -80,10 +80,15 @@ def run(progress_factory=None, quick: bool = False) -> dict:
             progress.update(1)
         h = horizon_check(robot)
         progress.update(1)
+    # the paper's literal demand (constant speed: velocity jumps at the start and the corners) is
+    # reported beside, not checked: the jumps ring the undamped rod at frequencies 100 Hz resolves
+    # only roughly (seen: circle 0.095 %, square 0.083 % of the diagonal)
+    constant = [] if quick else [path_check(robot, name, dt, refine, "constant") for name in ("circle", "square")]
     cases.append(case("circle under a 0.8 N/s rate limit: horizon / per-step max tracking error (replayed)",
                       h["horizon"]["max_error_mm"] / h["per-step"]["max_error_mm"], "", 1.0, "lower"))
     cases.append(case("circle under a 0.8 N/s rate limit: horizon's largest rate minus the limit",
                       h["horizon"]["max_rate_N_per_s"] - h["rate_limit_N_per_s"], "N/s", 1e-9, "lower"))
     return suite_result(SUITE, cases, paths=rows, horizon=h, time_law="min-jerk per straight piece",
+                        constant_speed=constant,
                         table1_hardware_pct={"vertical": 6.61, "horizontal": 4.47, "diagonal": 7.06, "circle": 7.33,
                                              "square": 9.27, "s-shape": 7.76})
