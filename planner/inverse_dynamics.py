@@ -135,12 +135,16 @@ def _as_model(model_or_robot, dt: float, options: dict) -> CosseratDynamics:
 
 
 def _uniform(times: np.ndarray, targets: np.ndarray, dt: float | None) -> tuple[np.ndarray, np.ndarray, float]:
-    """A uniform time grid (the implicit scheme's step) with targets interpolated onto it."""
+    """A uniform time grid (the implicit scheme's step) with targets interpolated onto it; for
+    non-uniform samples (e.g. a TOPPRA time law) the step is the median spacing, at most 10 ms."""
     steps = np.diff(times)
+    uniform = np.max(np.abs(steps - steps[0])) <= 1e-9 * max(1.0, abs(times[-1]))
     if dt is None:
-        if np.max(np.abs(steps - steps[0])) <= 1e-9 * max(1.0, abs(times[-1])):
+        if uniform:
             return times, targets, float(steps[0])
-        dt = float(np.min(steps))
+        dt = min(float(np.median(steps)), 0.01)
+    elif uniform and abs(dt - steps[0]) <= 1e-12 * max(1.0, dt):
+        return times, targets, float(steps[0])
     n = max(1, int(round((times[-1] - times[0]) / dt)))
     grid = times[0] + (times[-1] - times[0]) * np.arange(n + 1) / n
     out = np.column_stack([np.interp(grid, times, targets[:, k]) if np.all(np.isfinite(targets[:, k]))
@@ -178,17 +182,33 @@ def inverse_dynamics(model_or_robot, times, tip_targets, limits: TensionLimits |
     Raises :class:`PlanningError` when even the start is unreachable within the limits."""
     if mode not in MODES:
         raise RequestError(f"inverse dynamics mode '{mode}' unknown; allowed: {', '.join(MODES)}")
-    times, targets = _check_inputs(times, tip_targets)
-    times, targets, dt = _uniform(times, targets, dt)
+    times_in, targets_in = _check_inputs(times, tip_targets)
+    times, targets, dt = _uniform(times_in, targets_in, dt)
     dyn = _as_model(model_or_robot, dt, model_options)
     robot = dyn.robot
     limits = limits or TensionLimits.of(robot)
     limits.check(robot)
     exact = _exact(dyn, times, targets, limits, progress)
-    per = _rate_limited(dyn, exact, limits)
-    if mode == "per-step":
-        return per
-    return _horizon(dyn, exact, per, limits, smoothness, max_iterations, progress)
+    result = _rate_limited(dyn, exact, limits)
+    if mode == "horizon":
+        result = _horizon(dyn, exact, result, limits, smoothness, max_iterations, progress)
+    if times.size != times_in.size or not np.allclose(times, times_in, rtol=0, atol=1e-12):
+        result = _resampled(result, times_in, targets_in)
+    return result
+
+
+def _resampled(result: InverseDynamicsResult, times: np.ndarray, targets: np.ndarray) -> InverseDynamicsResult:
+    """A plan made on the uniform grid of the scheme, given back at the caller's times (linear
+    interpolation: bounds and rate limits still hold between the grid samples)."""
+    def at(values: np.ndarray) -> np.ndarray:
+        return np.column_stack([np.interp(times, result.times, values[:, i]) for i in range(values.shape[1])])
+
+    tips = at(result.tips)
+    stats = dict(result.stats, grid_times=result.times, grid_tensions=result.tensions)
+    status_at = np.interp(times, result.times, np.array([s == "ok" for s in result.statuses], float))
+    return InverseDynamicsResult(result.mode, times, targets, at(result.tensions), tips, result.status,
+                                 tracking_error(tips, targets), ["ok" if s > 0.999 else "limited" for s in status_at],
+                                 stats, result.message)
 
 
 def _initial_state(dyn: CosseratDynamics, target: np.ndarray, limits: TensionLimits) -> DynamicState:

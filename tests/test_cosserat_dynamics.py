@@ -8,7 +8,6 @@ from planner.validation.suites import cosserat_dynamics as checks
 from robots.description import load_robot
 from robots.errors import ModelInputError
 from robots.models.cosserat_dynamics import CosseratDynamics, TimeScheme, warm_qp
-from robots.models.loads import Loads
 from solvers.small_qp import equality_bounded_qp
 
 

@@ -94,7 +94,8 @@ def test_non_uniform_times_are_resampled(robot, short_line):
     times, targets = short_line
     t2 = np.concatenate([times[:10], times[11:]])
     plan = inverse_dynamics(robot, t2, np.delete(targets, 10, axis=0), dt=0.02)
-    assert plan.times.size == times.size and plan.status == "ok"
+    assert plan.times.size == t2.size and plan.tensions.shape == (t2.size, 4) and plan.status == "ok"
+    assert plan.stats["grid_times"].size == times.size          # planned on the uniform 20 ms grid
 
 
 def test_timed_targets_min_jerk_stops_at_corners():

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from planner.inverse_dynamics import TensionLimits, inverse_dynamics, timed_targets, verify
-from planner.paths import PRESETS, preset, preset_duration
+from planner.paths import preset, preset_duration
 from planner.progress import null_progress
 from planner.validation import case, suite_result
 from robots.description import load_robot
