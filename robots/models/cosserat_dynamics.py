@@ -445,9 +445,11 @@ class CosseratDynamics:
             raise SolverError(f"{self.robot.name}: initial accelerations after the jump at t = {state.t:.4g} s did not "
                               f"converge (Newton: {res.message})")
         x, xd = self.problem.history_values(res.w)
-        nv = 6   # q, w lead x at every point: their rate is the acceleration; strain rates start at 0
-        xdot = np.zeros_like(x).reshape(-1, self.problem.eq.nx)
-        xdot[:, :nv] = ((x - state.x) / eps).reshape(-1, self.problem.eq.nx)[:, :nv]
+        # q, w lead x at every point: their rate is the acceleration, which jumps with the loading;
+        # the strain rates follow from the (continuous) velocities and keep their values
+        nx = self.problem.eq.nx
+        xdot = state.xdot.copy().reshape(-1, nx)
+        xdot[:, :6] = ((x - state.x) / eps).reshape(-1, nx)[:, :6]
         new = state.copy()
         new.xdot = xdot.reshape(-1)
         new.xddot = (xd - state.xd) / eps
