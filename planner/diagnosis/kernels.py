@@ -1,0 +1,268 @@
+"""Mechanics kernels: a model evaluated on a whole block of samples, returning positions and frames
+at fixed arc lengths with their derivatives with respect to the *roles* the diagnosis fits
+(backbone stiffness per section, gravity, tendon stiffness and hardening) and to the actuation
+(through which the input-side effects act).
+
+* :class:`PccKernel` (default for tendon robots): ``pcc-statics`` batch solves with exact
+  implicit-function sensitivities. Its actuation derivative is that of the per-tendon zero offset
+  (the command enters as q + z). Under tension control it runs in the soft-spring limit: a tendon of
+  stiffness k stretched by T / k pulls with T whatever the bend (the bend changes the tension by
+  k r theta, 1e-4 N for k = 0.1 N/m), so the same fast solver serves both actuation modes.
+* :class:`GenericKernel`: any model through ``forward(u, params=..., gravity=...)`` per sample and
+  finite differences (Cosserat, PRBM, pneumatic); accurate but slow, for small datasets.
+"""
+
+from __future__ import annotations
+
+import inspect
+from dataclasses import dataclass
+
+import numpy as np
+
+from robots.errors import ModelInputError
+
+ROLES = ("stiffness_scale", "tendon_stiffness_scale", "tendon_hardening", "gravity")
+
+
+@dataclass
+class KernelOut:
+    P: np.ndarray                 # (N, S, 3) positions at the stations, base frame
+    R: np.ndarray                 # (N, S, 3, 3) frames (columns = body axes)
+    tension: np.ndarray           # (N, n) tendon tensions (N); zeros when the model has none
+    dP: dict | None = None        # role -> (N, S, 3, k)
+    dR: dict | None = None        # role -> (N, S, 3, 3, k)
+    dPu: np.ndarray | None = None  # (N, S, 3, n)
+    dRu: np.ndarray | None = None  # (N, S, 3, 3, n)
+
+
+def _groups(gravity: np.ndarray | None, N: int) -> list[tuple[np.ndarray, np.ndarray]]:
+    """Rows sharing one gravity vector (one per mount)."""
+    if gravity is None:
+        return [(np.arange(N), np.zeros(3))]
+    g = np.round(np.asarray(gravity, dtype=float), 12)
+    uniq, inv = np.unique(g, axis=0, return_inverse=True)
+    inv = np.asarray(inv).reshape(-1)
+    return [(np.flatnonzero(inv == k), uniq[k]) for k in range(len(uniq))]
+
+
+class PccKernel:
+    """``pcc-statics`` on a batch (see the module doc)."""
+
+    name = "pcc-statics"
+    fast = True
+
+    def __init__(self, robot, actuation: str, stations: list[float], model=None) -> None:
+        from robots.models import get_model
+
+        if actuation not in ("displacement", "tension"):
+            raise ModelInputError(f"model 'pcc-statics' takes tendon displacements or tensions, not {actuation}")
+        self.robot = robot
+        self.actuation = actuation
+        self.model = model or get_model("pcc-statics", robot)
+        self.stations = tuple(float(s) for s in stations)
+        self.m = self.model.m
+        self.n = self.model.n
+        self.section_of = self.model.section_of
+        self.k_desc = self.model._tendon_stiffness_nominal()          # per section
+        self.k_soft = 0.1                                             # N/m, tension-control limit
+        self.sl = self.model.param_slices()
+        self._warm: dict = {}
+
+    def role_sizes(self) -> dict[str, int]:
+        return {"stiffness_scale": self.m, "tendon_stiffness_scale": 1, "tendon_hardening": 1, "gravity": 3}
+
+    def tendon_stiffness(self, values: dict) -> np.ndarray:
+        """Per-tendon stiffness (N/m) used, for stretch = T / k."""
+        if self.actuation == "tension":
+            return np.full(self.n, self.k_soft)
+        scale = float(values.get("tendon_stiffness_scale", 1.0))
+        return (self.k_desc * scale)[self.section_of]
+
+    def evaluate(self, U: np.ndarray, gravity: np.ndarray | None, values: dict, jacobian: bool = False,
+                 key: str = "") -> KernelOut:
+        N, S = U.shape[0], len(self.stations)
+        stiff = np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))
+        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n),
+                  "pretension": np.zeros(self.m) if self.actuation == "tension" else
+                  np.broadcast_to(self.model.parameters()["pretension"].nominal, (self.m,))}
+        if self.actuation == "tension":
+            params["tendon_stiffness"] = np.full(self.m, self.k_soft)
+            Q = U / self.k_soft
+        else:
+            params["tendon_stiffness"] = self.k_desc * float(values.get("tendon_stiffness_scale", 1.0))
+            params["tendon_hardening"] = np.full(self.m, float(values.get("tendon_hardening", 0.0)))
+            Q = U
+        P = np.empty((N, S, 3))
+        R = np.empty((N, S, 3, 3))
+        T = np.empty((N, self.n))
+        if jacobian:
+            sizes = self.role_sizes()
+            dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
+            dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
+            dPu = np.empty((N, S, 3, self.n))
+            dRu = np.empty((N, S, 3, 3, self.n))
+        for gi, (rows, g) in enumerate(_groups(gravity, N)):
+            params["gravity"] = g
+            theta = self.model.pack(params)
+            wkey = (key, gi, rows.size)
+            res = self.model.solve_batch(Q[rows], theta=theta, warm=self._warm.get(wkey), stations=self.stations,
+                                         sensitivities=jacobian)
+            self._warm[wkey] = res.bend
+            P[rows], R[rows], T[rows] = res.positions, res.rotations, res.tension
+            if jacobian:
+                Dp, Dr = res.d_positions, res.d_rotations
+                sl = self.sl
+                dP["stiffness_scale"][rows] = Dp[..., sl["bending_stiffness_scale"]]
+                dR["stiffness_scale"][rows] = Dr[..., sl["bending_stiffness_scale"]]
+                dP["gravity"][rows] = Dp[..., sl["gravity"]]
+                dR["gravity"][rows] = Dr[..., sl["gravity"]]
+                if self.actuation == "displacement":
+                    kd = self.k_desc
+                    dP["tendon_stiffness_scale"][rows] = (Dp[..., sl["tendon_stiffness"]] @ kd)[..., None]
+                    dR["tendon_stiffness_scale"][rows] = (Dr[..., sl["tendon_stiffness"]] @ kd)[..., None]
+                    dP["tendon_hardening"][rows] = Dp[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
+                    dR["tendon_hardening"][rows] = Dr[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
+                    dPu[rows] = Dp[..., sl["zero_offset"]]
+                    dRu[rows] = Dr[..., sl["zero_offset"]]
+                else:
+                    dPu[rows] = Dp[..., sl["zero_offset"]] / self.k_soft
+                    dRu[rows] = Dr[..., sl["zero_offset"]] / self.k_soft
+        out = KernelOut(P, R, T)
+        if jacobian:
+            out.dP, out.dR, out.dPu, out.dRu = dP, dR, dPu, dRu
+        return out
+
+
+class GenericKernel:
+    """Any model through ``forward`` per sample; derivatives by central differences."""
+
+    fast = False
+
+    def __init__(self, robot, model, stations: list[float]) -> None:
+        self.robot = robot
+        self.model = model
+        self.name = model.name
+        self.actuation = model.actuation
+        self.stations = tuple(float(s) for s in stations)
+        self.n = model.n_actuators
+        specs = model.parameters()
+        self.specs = specs
+        self.stiff_name = next((k for k in ("bending_stiffness_scale", "bending_scale", "youngs_modulus") if k in specs), None)
+        self.m = specs[self.stiff_name].size if self.stiff_name else 1
+        self.has_tendon_k = "tendon_stiffness" in specs
+        sig = inspect.signature(model.forward)
+        self.takes_gravity = "gravity" in sig.parameters
+        self.section_of = (np.array([robot.tendon_section(i) for i in range(robot.n_tendons)])
+                           if hasattr(robot, "tendon_section") and getattr(robot, "n_tendons", 0) == self.n else None)
+
+    def role_sizes(self) -> dict[str, int]:
+        sizes = {"stiffness_scale": self.m}
+        if self.takes_gravity:
+            sizes["gravity"] = 3
+        if self.has_tendon_k and self.actuation == "displacement":
+            sizes["tendon_stiffness_scale"] = 1
+        return sizes
+
+    def tendon_stiffness(self, values: dict) -> np.ndarray:
+        if self.has_tendon_k:
+            k0 = np.broadcast_to(np.asarray(self.specs["tendon_stiffness"].nominal, float), (self.specs["tendon_stiffness"].size,))
+            k = k0 * float(values.get("tendon_stiffness_scale", 1.0))
+            return np.broadcast_to(k, (self.n,)) if k.size in (1, self.n) else np.full(self.n, float(k.mean()))
+        return np.full(self.n, np.inf)
+
+    def _params(self, values: dict) -> dict:
+        out = {}
+        if self.stiff_name:
+            nom = np.broadcast_to(np.asarray(self.specs[self.stiff_name].nominal, float), (self.m,))
+            out[self.stiff_name] = nom * np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))
+            if self.m == 1:
+                out[self.stiff_name] = float(out[self.stiff_name][0])
+        if self.has_tendon_k and "tendon_stiffness_scale" in values:
+            spec = self.specs["tendon_stiffness"]
+            out["tendon_stiffness"] = np.asarray(spec.nominal, float) * float(values["tendon_stiffness_scale"])
+        return out
+
+    def _one(self, u, g, values):
+        kwargs = {"params": self._params(values)}
+        if self.takes_gravity:
+            kwargs["gravity"] = g
+        lo, hi = self.model.actuator_bounds()
+        shape = self.model.forward(np.clip(u, lo, hi), **kwargs)
+        P = shape.position_at(self.stations)
+        R = np.stack([shape.rotations[int(np.argmin(np.abs(shape.s - s)))] for s in self.stations])
+        T = np.asarray(shape.info.get("tensions", np.zeros(self.n)), dtype=float)
+        if T.size != self.n:
+            T = np.zeros(self.n)
+        if self.actuation == "tension":
+            T = np.asarray(u, dtype=float)
+        return P, R, T
+
+    def evaluate(self, U: np.ndarray, gravity: np.ndarray | None, values: dict, jacobian: bool = False,
+                 key: str = "") -> KernelOut:
+        N, S = U.shape[0], len(self.stations)
+        g_all = np.zeros((N, 3)) if gravity is None else np.asarray(gravity, float)
+        P = np.empty((N, S, 3))
+        R = np.empty((N, S, 3, 3))
+        T = np.zeros((N, self.n))
+        for i in range(N):
+            P[i], R[i], T[i] = self._one(U[i], g_all[i], values)
+        out = KernelOut(P, R, T)
+        if not jacobian:
+            return out
+        sizes = self.role_sizes()
+        dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
+        dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
+        dPu = np.zeros((N, S, 3, self.n))
+        dRu = np.zeros((N, S, 3, 3, self.n))
+        span = np.abs(U).max(axis=0) + 1e-9
+        for i in range(N):
+            for j in range(self.n):
+                h = 1e-5 * span[j]
+                up, dn = U[i].copy(), U[i].copy()
+                up[j] += h
+                dn[j] -= h
+                Pp, Rp, _ = self._one(up, g_all[i], values)
+                Pm, Rm, _ = self._one(dn, g_all[i], values)
+                dPu[i, ..., j] = (Pp - Pm) / (2 * h)
+                dRu[i, ..., j] = (Rp - Rm) / (2 * h)
+            for role, k in sizes.items():
+                base = np.broadcast_to(np.asarray(values.get(role, 1.0 if role != "gravity" else g_all[i]), float), (k,))
+                for c in range(k):
+                    h = 1e-5 * max(abs(base[c]), 1.0)
+                    vp, vm = dict(values), dict(values)
+                    bp, bm = base.copy(), base.copy()
+                    bp[c] += h
+                    bm[c] -= h
+                    gp, gm = g_all[i], g_all[i]
+                    if role == "gravity":
+                        gp, gm = bp, bm
+                    else:
+                        vp[role] = bp if k > 1 else float(bp[0])
+                        vm[role] = bm if k > 1 else float(bm[0])
+                    Pp, Rp, _ = self._one(U[i], gp, vp)
+                    Pm, Rm, _ = self._one(U[i], gm, vm)
+                    dP[role][i, ..., c] = (Pp - Pm) / (2 * h)
+                    dR[role][i, ..., c] = (Rp - Rm) / (2 * h)
+        out.dP, out.dR, out.dPu, out.dRu = dP, dR, dPu, dRu
+        return out
+
+
+def make_kernel(robot, actuation: str, stations: list[float], model_name: str | None = None):
+    """The kernel for a dataset: ``pcc-statics`` for tendon robots unless another model is named."""
+    from robots.models import get_model
+
+    kind = getattr(robot, "kind", "")
+    if model_name in (None, "pcc-statics") and kind == "tendon-rod" and actuation in ("displacement", "tension"):
+        return PccKernel(robot, actuation, stations)
+    if model_name is None:
+        model_name = {"pneumatic": "pneumatic"}.get(kind)
+        if model_name is None:
+            raise ModelInputError(f"no default diagnosis model for robot kind {kind!r} with {actuation} actuation; "
+                                  "name one with --model")
+    options = {}
+    if model_name == "cosserat" and actuation != getattr(robot, "actuation", actuation):
+        options["actuation"] = actuation
+    model = get_model(model_name, robot, **options)
+    if model.actuation != actuation:
+        raise ModelInputError(f"model '{model_name}' takes {model.actuation} but the dataset records {actuation}")
+    return GenericKernel(robot, model, stations)

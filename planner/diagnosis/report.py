@@ -1,0 +1,346 @@
+"""Report: the crp-diagnosis/1 object, and a readable report with plots.
+
+Everything reported as a gap is measured on the untouched test trials (the fit used train, the
+selection validation). The JSON keeps the fixed keys of the issue (format, baseline, localization,
+effects, verdict, residual_rmse_m) and adds what a reader needs to trust them: the noise-floor
+method, the lack-of-fit test, what the protocol covered, every candidate tried and why it was kept
+or not, the split and the model.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+from planner.diagnosis.fit import rms
+from planner.diagnosis.localise import localise
+
+NO_GAP_RATIO = 1.25       # test RMSE within this x the noise floor (and no significant lack of fit): no gap
+EXPLAINED_RATIO = 1.5     # after the accepted effects, within this x the noise floor: explained
+
+
+def _plain(v):
+    if isinstance(v, dict):
+        return {str(k): _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
+    if isinstance(v, np.ndarray):
+        return _plain(v.tolist())
+    if isinstance(v, (np.floating, float)):
+        return float(v) if math.isfinite(float(v)) else None
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, np.bool_):
+        return bool(v)
+    return v
+
+
+def _n_eff(r: np.ndarray) -> float:
+    """Effective number of independent residual vectors (lag-1 autocorrelation along the rows)."""
+    e = np.sqrt(np.nansum(r ** 2, axis=-1)).reshape(-1)
+    e = e[np.isfinite(e)]
+    if e.size < 4:
+        return float(e.size)
+    e = e - e.mean()
+    rho = float(np.dot(e[1:], e[:-1]) / max(np.dot(e, e), 1e-300))
+    rho = min(max(rho, 0.0), 0.99)
+    return float(e.size * (1 - rho) / (1 + rho))
+
+
+def lack_of_fit(r_test: np.ndarray, floor: dict) -> dict:
+    """F test of the test-trial MSE against the noise variance, with autocorrelation-corrected
+    degrees of freedom (a model error is smooth along a run, noise is not)."""
+    fl = floor["value_m"]
+    mse = float(np.nanmean(np.nansum(r_test ** 2, axis=-1)))
+    ratio = mse / fl ** 2
+    d1 = max(1.0, 3 * _n_eff(r_test))
+    d2 = max(1.0, 3 * float(floor.get("n", 1)))
+    p = float(stats.f.sf(ratio, d1, d2))
+    return {"mse_ratio": ratio, "rmse_ratio": math.sqrt(ratio), "dof": [d1, d2], "p_value": p,
+            "significant": bool(p < 0.01 and math.sqrt(ratio) > NO_GAP_RATIO)}
+
+
+def coverage(prep, effects: list, skipped: dict) -> dict:
+    """What the protocol exercised and which effects it could reveal."""
+    feats = prep.features
+    table = {}
+    weak = []
+    for e in effects:
+        score, note = e.excitation(prep.ctx, feats)
+        table[e.name] = {"excitation": score, "note": note}
+        if score < 0.5:
+            weak.append(e.name)
+    for name, why in skipped.items():
+        table[name] = {"excitation": None, "note": f"not applicable: {why}"}
+    problems = []
+    if feats.get("matched_pairs", 0) == 0:
+        problems.append("no unloading at commands also reached while loading (loading-only protocol): "
+                        "hysteresis (friction, backlash) cannot be seen")
+    gravity = table.get("gravity", {})
+    if gravity.get("excitation") is not None and gravity["excitation"] < 1.0:
+        problems.append(f"gravity: {gravity['note']}")
+    if feats.get("holds", 0) == 0:
+        problems.append("no holds: creep and drift show only as lag, and the noise floor comes from "
+                        "replicates or residual roughness")
+    poor = feats.get("matched_pairs", 0) == 0 or len(weak) >= 2 or \
+        (gravity.get("excitation") is not None and gravity["excitation"] <= 0.5 and len(weak) >= 1)
+    rating = "poor" if poor else ("adequate" if problems or weak else "good")
+    return {"rating": rating, "not_excited": weak, "problems": problems, "effects": table,
+            "protocol": feats}
+
+
+def _effect_entries(fitter, stages, res, floor, tried, verdict) -> list[dict]:
+    out = []
+    fl = floor["value_m"]
+    base = rms(res[(0, "test")])
+    for k in range(1, len(stages)):
+        st, prev = stages[k], stages[k - 1]
+        new = [e for e in st.effects if e.name not in prev.names]
+        if not new:
+            continue
+        e = new[0]
+        before, after = rms(res[(k - 1, "test")]), rms(res[(k, "test")])
+        trial = next((t for t in tried if t.name == e.name and t.accepted), None)
+        ident = st.ident.get("parameters", {})
+        std = {p: ident.get(f"{e.name}.{p}", {}).get("std") for p in st.effect_params(e)}
+        attainable = base - fl
+        out.append({
+            "name": e.name, "params": st.effect_params(e),
+            "heldout_rmse_before_m": before, "heldout_rmse_after_m": after,
+            "shrink_pct": 100.0 * (before - after) / before if before > 0 else 0.0,
+            "attainable_gap_closed_pct": 100.0 * (before - after) / attainable if attainable > 0 else 0.0,
+            "param_std": std,
+            "units": {p: spec.unit for p, spec in e.parameters(fitter.ctxs["train"]).items()},
+            "val_rmse_before_m": math.sqrt(trial.val_mse_before) if trial else None,
+            "val_rmse_after_m": math.sqrt(trial.val_mse_after) if trial else None,
+            "consistency": trial.consistency if trial else None,
+            "confidence": "confident" if verdict == "explained" else "tentative",
+            "summary": e.summary,
+        })
+    return out
+
+
+def assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, declared, candidates, kernel,
+             seconds: float) -> dict:
+    fl = floor["value_m"]
+    r_test0 = res[(0, "test")]
+    base = rms(r_test0)
+    final_k = len(stages) - 1
+    final = rms(res[(final_k, "test")])
+    lof = lack_of_fit(r_test0, floor)
+    cov = coverage(prep, list(declared) + list(candidates), skipped)
+    has_gap = lof["significant"]
+    if not has_gap:
+        verdict = "partly-explained" if cov["rating"] == "poor" else "no-gap"
+    elif final_k > 0 and final <= EXPLAINED_RATIO * fl:
+        verdict = "explained"
+    else:
+        verdict = "partly-explained"
+    if not has_gap and cov["rating"] == "poor":
+        reason = ("no gap within what the data covered, but the coverage is poor (" + "; ".join(cov["problems"]) +
+                  "): effects the data never excited cannot be ruled out")
+    elif not has_gap:
+        reason = f"held-out RMSE {base * 1e3:.3g} mm is within {NO_GAP_RATIO} x the noise floor {fl * 1e3:.3g} mm"
+    elif verdict == "explained":
+        reason = (f"the accepted effects bring the held-out RMSE from {base * 1e3:.3g} to {final * 1e3:.3g} mm, "
+                  f"within {EXPLAINED_RATIO} x the noise floor ({fl * 1e3:.3g} mm)")
+    elif final_k == 0:
+        reason = (f"a gap of {base * 1e3:.3g} mm against a noise floor of {fl * 1e3:.3g} mm that no library effect "
+                  "explains (an effect outside the library, or a model-form error)")
+    else:
+        reason = (f"the accepted effects bring the held-out RMSE from {base * 1e3:.3g} to {final * 1e3:.3g} mm; "
+                  f"{final / fl:.2g} x the noise floor remains unexplained")
+    loc0 = localise(fitter, stages[0], res[(0, "val")], r_test0, drift=True)
+    locf = localise(fitter, stages[-1], res[(final_k, "val")], res[(final_k, "test")], drift=False) \
+        if final_k > 0 else None
+    effects = _effect_entries(fitter, stages, res, floor, tried, verdict)
+    attainable = base - fl
+    data = {
+        "format": "crp-diagnosis/1",
+        "baseline": {"heldout_rmse_m": base, "noise_floor_m": fl, "noise_floor_method": floor["method"],
+                     "noise_floor_samples": floor["n"], "gap_ratio": base / fl, "lack_of_fit": lof,
+                     "train_rmse_m": rms(res[(0, "train")]), "val_rmse_m": rms(res[(0, "val")]),
+                     "params": stages[0].x, "declared_effects": [e.name for e in declared]},
+        "localization": loc0,
+        "effects": effects,
+        "verdict": verdict,
+        "residual_rmse_m": final,
+        "verdict_reason": reason,
+        "attainable_gap_closed_pct": 100.0 * (base - final) / attainable if attainable > 0 else 0.0,
+        "remaining": {"rmse_m": final, "ratio_to_floor": final / fl, "localization": locf},
+        "coverage": cov,
+        "candidates": [t.summary() for t in tried],
+        "not_applicable": skipped,
+        "split": {"how": how, "trials": {s: sorted(t for t, v in assignment.items() if v == s)
+                                          for s in ("train", "val", "test")},
+                  "samples": {s: int(len(v)) for s, v in fitter.rows.items()}},
+        "model": {"kernel": kernel.name, "actuation": prep.ctx.actuation, "stations_m": list(kernel.stations)},
+        "stages": [{"effects": st.names, "test_rmse_m": rms(res[(k, "test")]), "val_rmse_m": rms(res[(k, "val")]),
+                    "train_rmse_m": rms(res[(k, "train")])} for k, st in enumerate(stages)],
+        "timing": {"seconds": seconds, "model_evaluations": fitter.evaluations},
+    }
+    return _plain(data)
+
+
+# ---------------------------------------------------------------------------------------------
+# readable report
+
+
+def text_report(d: dict) -> str:
+    mm = lambda v: "n/a" if v is None else f"{v * 1e3:.3g} mm"  # noqa: E731
+    b = d["baseline"]
+    lines = [f"Sim-to-real diagnosis ({d['model']['kernel']}, {d['model']['actuation']} actuation)",
+             "", f"Verdict: {d['verdict'].upper()} - {d['verdict_reason']}", "",
+             f"Split: {d['split']['how']} ({d['split']['samples']})",
+             f"Noise floor: {mm(b['noise_floor_m'])} (from {b['noise_floor_method']}, {b['noise_floor_samples']} samples)",
+             f"Nominal model (stiffness + registration{', ' + ', '.join(b['declared_effects']) if b['declared_effects'] else ''}): "
+             f"train {mm(b['train_rmse_m'])}, validation {mm(b['val_rmse_m'])}, test {mm(b['heldout_rmse_m'])} "
+             f"= {b['gap_ratio']:.2f} x floor (lack of fit p = {b['lack_of_fit']['p_value']:.2g})", ""]
+    lines.append("Effects accepted (gap on the untouched test trials):")
+    if not d["effects"]:
+        lines.append("  none")
+    for e in d["effects"]:
+        ps = ", ".join(f"{k} = {v:.4g} {e['units'].get(k, '') if e['units'].get(k, '') != '1' else ''}".rstrip()
+                       for k, v in e["params"].items())
+        lines.append(f"  + {e['name']} ({ps}): {mm(e['heldout_rmse_before_m'])} -> {mm(e['heldout_rmse_after_m'])} "
+                     f"(shrink {e['shrink_pct']:.0f} %, {e['attainable_gap_closed_pct']:.0f} % of the attainable gap), "
+                     f"{e['confidence']}")
+    lines.append(f"Remaining: {mm(d['residual_rmse_m'])} = {d['remaining']['ratio_to_floor']:.2f} x floor; "
+                 f"{d['attainable_gap_closed_pct']:.0f} % of the attainable gap closed")
+    loc = d["localization"]
+    lines += ["", "Where the nominal model's held-out gap lies:"]
+    for name, m in loc["by_marker"].items():
+        lines.append(f"  marker {name} (s = {m['s_m'] * 1e3:.0f} mm): {mm(m['rmse_m'])}")
+    bd = loc["by_direction"]
+    lines.append("  by motion: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in bd.items() if isinstance(v, dict)))
+    if bd.get("matched_pairs"):
+        lines.append(f"  loading vs unloading at {bd['matched_pairs']} matched commands: measured {mm(bd['hysteresis_measured_m'])}, "
+                     f"model {mm(bd['hysteresis_model_m'])}")
+    lines.append("  by mount: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in loc["by_mount"].items()))
+    lines.append("  by command: " + ", ".join(f"{b_['from']:.2f}-{b_['to']:.2f} {mm(b_['rmse_m'])}" for b_ in loc["by_command"]["bins"]))
+    h = loc["over_time"]["holds"]
+    if h.get("count"):
+        lines.append(f"  holds: {h['count']}, measured drift {mm(h['drift_measured_m'])}, residual drift {mm(h['drift_residual_m'])}")
+    lines.append(f"  rigid transform removes {100 * (loc['rigid_share'] or 0):.0f} % of the held-out MSE")
+    for key, v in loc.get("parameter_drift", {}).items():
+        if "max_relative_change" in v:
+            lines.append(f"  stiffness refitted by {key}: {100 * v['max_relative_change']:.0f} % apart (z = {v['z']:.1f})"
+                         f"{' <- drifts' if v['drifts'] else ''}")
+    cov = d["coverage"]
+    lines += ["", f"Coverage: {cov['rating']}"]
+    lines += [f"  - {p}" for p in cov["problems"]]
+    if cov["not_excited"]:
+        lines.append(f"  not excited by this protocol (cannot be ruled out): {', '.join(cov['not_excited'])}")
+    lines += ["", "Candidates tried:"]
+    for c in d["candidates"]:
+        lines.append(f"  round {c['round']}: {c['name']}: {c['reason']}")
+    for name, why in d["not_applicable"].items():
+        lines.append(f"  {name}: not applicable ({why})")
+    return "\n".join(lines) + "\n"
+
+
+def plots(diag, out: Path) -> list[str]:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from planner.fileio import atomic_savefig
+
+    d, fitter, res = diag.data, diag.fitter, diag.residuals
+    prep = diag.prep
+    final_k = len(diag.stages) - 1
+    rows = np.sort(np.concatenate([fitter.rows["val"], fitter.rows["test"]]))
+    order = np.argsort(np.concatenate([fitter.rows["val"], fitter.rows["test"]]))
+    r0 = np.concatenate([res[(0, "val")], res[(0, "test")]])[order]
+    rf = np.concatenate([res[(final_k, "val")], res[(final_k, "test")]])[order]
+    fl = d["baseline"]["noise_floor_m"]
+    files = []
+    markers = prep.ds.meta.markers
+    # 1. residual vs arc length
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    s = [m.s * 1e3 for m in markers]
+    ax.plot(s, [np.sqrt(np.nanmean(np.sum(r0[:, j] ** 2, -1))) * 1e3 for j in range(len(markers))], "o-", label="nominal")
+    ax.plot(s, [np.sqrt(np.nanmean(np.sum(rf[:, j] ** 2, -1))) * 1e3 for j in range(len(markers))], "s-", label="with effects")
+    ax.axhline(fl * 1e3, color="k", ls=":", label="noise floor")
+    ax.set_xlabel("marker arc length s (mm)")
+    ax.set_ylabel("held-out RMSE (mm)")
+    ax.legend(fontsize=8)
+    ax.set_title("residual along the body", fontsize=9)
+    fig.tight_layout()
+    files.append(atomic_savefig(fig, out / "residual_vs_arclength.png", dpi=90).name)
+    plt.close(fig)
+    # 2. by direction
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    kinds = ["loading", "unloading", "hold"]
+    mv = prep.moving[rows]
+    x = np.arange(len(kinds))
+    for off, r, lab in ((-0.2, r0, "nominal"), (0.2, rf, "with effects")):
+        vals = [np.sqrt(np.nanmean(np.sum(r[mv == k] ** 2, -1))) * 1e3 if np.any(mv == k) else 0 for k in kinds]
+        ax.bar(x + off, vals, 0.4, label=lab)
+    ax.axhline(fl * 1e3, color="k", ls=":", label="noise floor")
+    ax.set_xticks(x, kinds)
+    ax.set_ylabel("held-out RMSE (mm)")
+    ax.legend(fontsize=8)
+    ax.set_title("by motion direction (from the commands)", fontsize=9)
+    fig.tight_layout()
+    files.append(atomic_savefig(fig, out / "by_direction.png", dpi=90).name)
+    plt.close(fig)
+    # 3. workspace map of the most distal marker
+    j = int(np.argmax([m.s for m in markers]))
+    meas = fitter.meas[rows][:, j]
+    ok = np.all(np.isfinite(meas), axis=1)
+    c = meas[ok] - meas[ok].mean(axis=0)
+    _, _, Vt = np.linalg.svd(c, full_matrices=False)
+    uv = c @ Vt[:2].T * 1e3
+    fig, axs = plt.subplots(1, 2, figsize=(9, 4))
+    e0 = np.sqrt(np.sum(r0[ok, j] ** 2, -1)) * 1e3
+    ef = np.sqrt(np.sum(rf[ok, j] ** 2, -1)) * 1e3
+    vmax = float(np.nanpercentile(e0, 98)) if e0.size else 1.0
+    for ax, e, title in ((axs[0], e0, "nominal"), (axs[1], ef, "with effects")):
+        sc = ax.scatter(uv[:, 0], uv[:, 1], c=e, s=8, cmap="viridis", vmin=0, vmax=vmax)
+        ax.set_title(f"{title}: |error| of marker {markers[j].name}", fontsize=9)
+        ax.set_aspect("equal", adjustable="datalim")
+        ax.set_xlabel("principal axis 1 (mm)")
+    axs[0].set_ylabel("principal axis 2 (mm)")
+    fig.colorbar(sc, ax=axs, label="mm", shrink=0.8)
+    files.append(atomic_savefig(fig, out / "workspace_map.png", dpi=90).name)
+    plt.close(fig)
+    # 4. before / after
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    labels = ["nominal"] + ["+" + e["name"] for e in d["effects"]]
+    vals = [d["baseline"]["heldout_rmse_m"] * 1e3] + [e["heldout_rmse_after_m"] * 1e3 for e in d["effects"]]
+    ax.bar(range(len(vals)), vals, color=["tab:gray"] + ["tab:green"] * (len(vals) - 1))
+    ax.axhline(fl * 1e3, color="k", ls=":", label="noise floor")
+    ax.axhline(EXPLAINED_RATIO * fl * 1e3, color="k", ls="--", lw=0.7, label=f"{EXPLAINED_RATIO} x floor")
+    ax.set_xticks(range(len(vals)), labels, fontsize=8)
+    ax.set_ylabel("test RMSE (mm)")
+    ax.set_title(f"before / after (verdict: {d['verdict']})", fontsize=9)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    files.append(atomic_savefig(fig, out / "before_after.png", dpi=90).name)
+    plt.close(fig)
+    return files
+
+
+def write_report(diag, out: str | Path) -> dict:
+    """diagnosis.json, report.txt, report.html and the PNG plots into directory ``out``."""
+    from planner.fileio import atomic_write_json, atomic_write_text
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    text = text_report(diag.data)
+    files = plots(diag, out)
+    atomic_write_json(out / "diagnosis.json", diag.data)
+    atomic_write_text(out / "report.txt", text)
+    body = "".join(f'<p><img src="{f}" alt="{f}"></p>\n' for f in files)
+    page = ("<!doctype html><html><head><meta charset='utf-8'><title>crp diagnosis</title>"
+            "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}pre{background:#f6f6f6;padding:1em}"
+            "</style></head><body><h1>Sim-to-real diagnosis</h1>"
+            f"<pre>{html.escape(text)}</pre>{body}</body></html>\n")
+    atomic_write_text(out / "report.html", page)
+    return {"dir": str(out), "files": ["diagnosis.json", "report.txt", "report.html", *files]}

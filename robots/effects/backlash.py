@@ -1,0 +1,43 @@
+"""``backlash``: play in the drive (gears, couplings, a slack loop of tendon) under displacement
+control. The tendon follows the motor only after the motor has taken up a dead band of half-width
+``width`` since its last reversal (the play operator). Real drives engage gradually: ``spread``
+averages five plays with half-widths spread uniformly over width (1 +- spread) (a
+Prandtl-Ishlinskii superposition), which rounds the corners of the dead band."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from robots.effects.base import Effect, ModelState, SampleContext, play
+from robots.effects.tendon_friction import _hysteresis_excitation
+from robots.models.base import ParamSpec
+
+PLAYS = 5
+
+
+class Backlash(Effect):
+    name = "backlash"
+    summary = "dead band in each drive (play operator, optionally with rounded engagement)"
+    actuations = ("displacement",)
+    order = 10
+
+    def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
+        wmax = max(0.2 * float(np.max(ctx.span)), 1e-6)
+        return {"width": ParamSpec(0.0, 0.0, wmax, "m", doc="mean half-width of the dead band"),
+                "spread": ParamSpec(0.0, 0.0, 0.95, "1", doc="relative spread of the half-widths (rounded engagement)")}
+
+    def input(self, u: np.ndarray, ctx: SampleContext, p: dict, state: ModelState) -> np.ndarray:
+        w, sp = float(p["width"]), float(p["spread"])
+        if sp == 0.0:
+            return play(u - w, u + w, ctx.starts, ctx.rest)
+        out = np.zeros_like(u)
+        for c in np.linspace(-1.0, 1.0, PLAYS):
+            wk = w * (1.0 + sp * c)
+            out += play(u - wk, u + wk, ctx.starts, ctx.rest)
+        return out / PLAYS
+
+    def identified(self, ok: dict[str, bool]) -> bool:
+        return ok.get("width", False)
+
+    def excitation(self, ctx: SampleContext, features: dict) -> tuple[float, str]:
+        return _hysteresis_excitation(features)
