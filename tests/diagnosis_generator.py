@@ -95,7 +95,7 @@ class Truth:
     mu: float = 0.0                         # capstan coefficient at each disk
     mu_guide: float = 0.0                   # mu * wrap of the guide where the tendon enters the robot
     toe: bool = False                       # stiffening tendons
-    axial_EA: float = np.inf                # N, link axial stiffness
+    axial_EA: float = E_MOD * math.pi * R_BB ** 2   # N, link axial stiffness (the described rod)
     backlash: np.ndarray | None = None      # per tendon dead-band half-width, m
     creep: tuple = ()                       # ((a, tau), ...) Prony terms on the joint angles
     zero: np.ndarray | None = None          # per tendon encoder zero error, m
@@ -204,7 +204,9 @@ class DiskRobot:
                 # backbone is soft against the tendons)
                 target = self.ell * (1.0 - np.sum(T, axis=2) / self.truth.axial_EA)
                 d_ell = float(np.max(np.abs(target - ell)))
-                ell = 0.7 * ell + 0.3 * target
+                kappa = float(np.max(self.truth.k_tendon)) * 2 * L_SEC * 3 / self.truth.axial_EA
+                w = 1.0 / (1.0 + kappa)           # relaxation that cancels the feedback of the tensions
+                ell = (1 - w) * ell + w * target
                 res, T = self.residual(W, q, T_prev, g, ell)
             r = res.reshape(N, dim)
             Jm = np.empty((N, dim, dim))

@@ -12,7 +12,8 @@ import numpy as np
 from planner.datasets.format import Dataset, DatasetError
 from robots.effects.base import SampleContext, motion_direction
 
-HOLD_TOL = 1e-3      # a command change below this share of the actuator's range is a hold
+HOLD_TOL = 2.5e-3    # a command change below this share of the actuator's range is a hold (measured
+                     # servo positions jitter by an encoder count)
 MATCH_TOL = 0.03     # commands within this share of the range are "the same command"
 
 

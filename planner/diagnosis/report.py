@@ -118,7 +118,8 @@ def _effect_entries(fitter, stages, res, floor, tried, verdict) -> list[dict]:
             "val_rmse_before_m": math.sqrt(trial.val_mse_before) if trial else None,
             "val_rmse_after_m": math.sqrt(trial.val_mse_after) if trial else None,
             "consistency": trial.consistency if trial else None,
-            "confidence": "confident" if verdict == "explained" else "tentative",
+            "confidence": ("not confirmed on the test trials" if after >= before else
+                           "confident" if verdict == "explained" else "tentative"),
             "summary": e.summary,
         })
     return out

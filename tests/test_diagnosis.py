@@ -1,0 +1,161 @@
+"""Sim-to-real diagnosis on small synthetic recordings whose effect is withheld (the generator in
+tests/diagnosis_generator.py is a discrete-disk robot with its own effect formulations), and the
+``crp diagnose`` command. The full statistics run is in test_diagnosis_stats.py (slow)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import diagnosis_generator as G  # noqa: E402
+from conftest import crp_command  # noqa: E402
+from planner.datasets import read_dataset  # noqa: E402
+from planner.datasets.format import DatasetError  # noqa: E402
+from planner.diagnosis import diagnose, write_report  # noqa: E402
+from planner.errors import RequestError  # noqa: E402
+
+KEYS = {"format", "baseline", "localization", "effects", "verdict", "residual_rmse_m"}
+LOC_KEYS = {"by_marker", "by_direction", "by_mount", "over_time", "rigid_share"}
+EFFECT_KEYS = {"name", "params", "heldout_rmse_before_m", "heldout_rmse_after_m", "shrink_pct"}
+
+
+@pytest.fixture(scope="module")
+def cases(tmp_path_factory):
+    root = tmp_path_factory.mktemp("diag")
+    out = {}
+    for case in (G.Case("none", (), seed=5, steps=3), G.Case("backlash", ("backlash",), seed=7, steps=3),
+                 G.Case("poor", (), seed=9, protocol="poor", steps=4)):
+        out[case.name] = (G.simulate(case, root / case.name), case)
+    return out
+
+
+@pytest.fixture(scope="module")
+def results(cases):
+    return {name: diagnose(path) for name, (path, _) in cases.items()}
+
+
+def test_generator_writes_a_valid_rich_dataset(cases):
+    path, case = cases["none"]
+    ds = read_dataset(path)
+    assert len(ds) == case.info["samples"] and len(ds.meta.mounts) == 2
+    patterns = {t.pattern for t in ds.meta.trials}
+    assert {"ramp", "pair", "circle", "hold", "all-same"} <= patterns
+    assert any(t.id.endswith("rep2") for t in ds.meta.trials)                 # replicates
+    assert all(t.split is None for t in ds.meta.trials)                        # no hint of the effect
+    assert "effect" not in (path / "meta.toml").read_text()
+
+
+def test_no_effect_case_is_no_gap(results, cases):
+    d = results["none"].data
+    assert d["verdict"] == "no-gap" and d["effects"] == []
+    # the noise floor from the holds is the generator's marker noise (sqrt(3) sigma)
+    true = cases["none"][1].info["noise_floor_m"]
+    assert d["baseline"]["noise_floor_m"] == pytest.approx(true, rel=0.15)
+    assert d["baseline"]["noise_floor_method"] == "holds"
+
+
+def test_hidden_backlash_is_named_and_closes_the_gap(results):
+    d = results["backlash"].data
+    assert [e["name"] for e in d["effects"]] == ["backlash"]
+    assert d["verdict"] == "explained"
+    e = d["effects"][0]
+    assert e["heldout_rmse_after_m"] <= 1.5 * d["baseline"]["noise_floor_m"]
+    assert e["shrink_pct"] > 50
+    assert 3e-4 < e["params"]["width"] < 7e-4                  # the generator's dead band: 0.35-0.6 mm
+    # the gap lay in the unloading branch at matched commands
+    bd = d["localization"]["by_direction"]
+    assert bd["matched_pairs"] > 10 and bd["hysteresis_measured_m"] > 3 * bd["hysteresis_model_m"] + 1e-4
+
+
+def test_output_shape_is_crp_diagnosis_1(results):
+    d = results["backlash"].data
+    assert KEYS <= set(d) and d["format"] == "crp-diagnosis/1"
+    assert {"heldout_rmse_m", "noise_floor_m"} <= set(d["baseline"])
+    assert LOC_KEYS <= set(d["localization"])
+    assert d["verdict"] in ("no-gap", "explained", "partly-explained")
+    for e in d["effects"]:
+        assert EFFECT_KEYS <= set(e)
+    json.dumps(d, allow_nan=False)
+
+
+def test_split_is_by_whole_trials(results):
+    d = results["backlash"].data
+    trials = d["split"]["trials"]
+    sets = [set(trials[s]) for s in ("train", "val", "test")]
+    assert all(sets) and not (sets[0] & sets[1] or sets[0] & sets[2] or sets[1] & sets[2])
+    fitter = results["backlash"].fitter
+    tri = fitter.prep.trial_index
+    for a in ("train", "val", "test"):
+        for b in ("train", "val", "test"):
+            if a < b:
+                assert not set(tri[fitter.rows[a]]) & set(tri[fitter.rows[b]])
+
+
+def test_poor_protocol_is_poor_coverage_not_no_gap(results):
+    d = results["poor"].data
+    assert d["coverage"]["rating"] == "poor"
+    assert d["verdict"] != "no-gap"
+    assert "cannot be ruled out" in d["verdict_reason"]
+    assert d["coverage"]["protocol"]["matched_pairs"] == 0
+
+
+def test_report_files(results, tmp_path):
+    written = write_report(results["backlash"], tmp_path / "rep")
+    for name in ("diagnosis.json", "report.txt", "report.html", "residual_vs_arclength.png", "by_direction.png",
+                 "workspace_map.png", "before_after.png"):
+        assert (tmp_path / "rep" / name).is_file() and name in written["files"]
+    text = (tmp_path / "rep" / "report.txt").read_text()
+    assert "backlash" in text and "Verdict: EXPLAINED" in text
+
+
+def test_declared_effect_joins_the_nominal_model(cases):
+    path, _ = cases["backlash"]
+    d = diagnose(path, with_effects=["backlash"]).data
+    assert d["baseline"]["declared_effects"] == ["backlash"]
+    assert all(e["name"] != "backlash" for e in d["effects"])
+    assert d["verdict"] == "no-gap"
+
+
+def test_errors_are_one_line(cases, tmp_path):
+    path, _ = cases["none"]
+    with pytest.raises(RequestError, match="--with tendon_elastic: unknown effect"):
+        diagnose(path, with_effects=["tendon_elastic"])
+    with pytest.raises(RequestError, match="hyperelastic does not apply under displacement"):
+        diagnose(path, with_effects=["hyperelastic"])
+    with pytest.raises(DatasetError, match="no such dataset directory"):
+        diagnose(tmp_path / "missing")
+
+
+def test_cli_json(cases, tmp_path):
+    path, _ = cases["none"]
+    out = subprocess.run(crp_command() + ["diagnose", "--data", str(path), "--json", "--report", str(tmp_path / "r")],
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    d = json.loads(out.stdout)
+    assert KEYS <= set(d) and d["verdict"] == "no-gap"
+    assert (tmp_path / "r" / "report.html").is_file()
+    bad = subprocess.run(crp_command() + ["diagnose", "--data", str(path), "--with", "friction", "--json"],
+                         capture_output=True, text=True, timeout=120)
+    assert bad.returncode == 2 and len(bad.stderr.strip().splitlines()) == 1
+    assert json.loads(bad.stdout)["error"]["code"] == "invalid_request"
+
+
+def test_generator_effects_differ_from_the_library(tmp_path):
+    """The generator's backlash is not the library's play operator (rounded engagement, per-drive
+    widths): the library's sharp play cannot reproduce it exactly."""
+    from robots.effects import play
+
+    x = np.r_[np.linspace(0, 0.004, 41), np.linspace(0.004, 0, 41)[1:]][:, None]
+    gen = G._smooth_backlash(x, np.array([5e-4]))
+    lib = play(x - 5e-4, x + 5e-4, np.array([0]), np.zeros(1))
+    assert np.max(np.abs(gen - lib)) > 1e-4
+    # ... but both are dead bands of about the same size far from a reversal
+    assert abs(gen[40, 0] - lib[40, 0]) < 5e-5
+    assert math.isclose(float(np.max(x - gen)), 5e-4, rel_tol=0.1)
