@@ -491,3 +491,55 @@ def none_cases(seeds=range(1)) -> list[Case]:
 
 def outside_cases(seeds=range(1)) -> list[Case]:
     return [Case(f"{OUTSIDE}-{s}", (OUTSIDE,), seed=95000 + s) for s in seeds]
+
+
+# ---------------------------------------------------------------------------------------------
+# statistics over many cases (slow test and `crp validate diagnosis`)
+
+
+def case_set(quick: bool = False) -> list[Case]:
+    """Singles (every library effect), pairs, no-effect, out-of-library and poor-protocol cases."""
+    if quick:
+        return (single_cases([0]) + [pair_cases([0])[i] for i in (1, 3)] + none_cases([0]) + outside_cases([0])
+                + [Case("poor-backlash-0", ("backlash",), seed=97000, protocol="poor", steps=4)])
+    return (single_cases([0, 1, 2]) + pair_cases([0, 1]) + none_cases([0, 1, 2]) + outside_cases([0, 1, 2])
+            + [Case(f"poor-{e}-0", (e,), seed=97000 + k, protocol="poor", steps=4)
+               for k, e in enumerate(("backlash", "gravity"))])
+
+
+def run_statistics(root: str | Path, quick: bool = False, progress=None) -> dict:
+    """Simulate and diagnose every case; rates for each target of issue 10."""
+    from planner.diagnosis import diagnose
+
+    rows = []
+    for case in case_set(quick):
+        path = simulate(case, Path(root) / case.name)
+        d = diagnose(path).data
+        found = [e["name"] for e in d["effects"]]
+        floor = d["baseline"]["noise_floor_m"]
+        rows.append({"case": case.name, "truth": list(case.effects), "protocol": case.protocol, "found": found,
+                     "verdict": d["verdict"], "coverage": d["coverage"]["rating"],
+                     "confident": [e["name"] for e in d["effects"] if e["confidence"] == "confident"],
+                     "before_m": d["baseline"]["heldout_rmse_m"], "after_m": d["residual_rmse_m"], "floor_m": floor,
+                     "after_over_floor": d["residual_rmse_m"] / floor})
+        if progress:
+            progress(case.name)
+    rich = [r for r in rows if r["protocol"] == "rich"]
+    single = [r for r in rich if len(r["truth"]) == 1 and r["truth"][0] in EFFECTS]
+    pairs = [r for r in rich if len(r["truth"]) == 2]
+    none = [r for r in rich if not r["truth"]]
+    outside = [r for r in rich if r["truth"] == [OUTSIDE]]
+    poor = [r for r in rows if r["protocol"] == "poor"]
+    right = [r for r in single if r["found"] == r["truth"]]
+    return {
+        "cases": rows,
+        "single_right_pct": 100.0 * len(right) / max(1, len(single)),
+        "single_named_pct": 100.0 * sum(r["truth"][0] in r["found"] for r in single) / max(1, len(single)),
+        "pair_exact_pct": 100.0 * sum(sorted(r["found"]) == sorted(r["truth"]) for r in pairs) / max(1, len(pairs)),
+        "none_claims": sum(len(r["found"]) for r in none),
+        "outside_confident_wrong": sum(len(r["confident"]) for r in outside),
+        "worst_after_over_floor": max((r["after_over_floor"] for r in right), default=float("nan")),
+        "poor_reported_no_gap": sum(r["verdict"] == "no-gap" or r["coverage"] != "poor" for r in poor),
+        "counts": {"single": len(single), "pairs": len(pairs), "none": len(none), "outside": len(outside),
+                   "poor": len(poor)},
+    }
