@@ -26,7 +26,7 @@ from robots.models.loads import Loads
 from solvers.collocation import CollocationScheme, CondensedSolver, build_mesh, transcribe
 from solvers.errors import SolverError
 from solvers.newton import BufferedFunction, NewtonSolver, SparsePattern
-from solvers.small_qp import bounded_least_squares, equality_bounded_qp
+from solvers.small_qp import bounded_least_squares, warm_qp
 
 VARIANTS = ("cosserat", "kirchhoff")
 
@@ -444,6 +444,8 @@ class CosseratModel(Model):
         self.use_gravity = gravity
         self._problems: dict[tuple, RodProblem] = {}
         self._last: dict[tuple, Solution] = {}
+        self._active: np.ndarray | None = None  # QP active set of the last inverse step
+        self._sqp_lu: dict[tuple, Any] = {}      # last factorisation the inverse used, per problem
         self.problem(tuple(load_stations))
 
     # -- problems ------------------------------------------------------------------------------
@@ -765,20 +767,36 @@ class CosseratModel(Model):
         span = np.maximum(hi - lo, 1e-9 * np.maximum(np.abs(hi), 1.0))  # fixed tendons: lo == hi
         L = self.robot.length
         t0 = time.perf_counter()
-        # start on the equilibrium manifold at the initial actuation (warm from the last solve)
-        prob, sol = self.solve(u, loads, gravity, params)
-        w, p = sol.w.copy(), sol.p.copy()
+        # full-space SQP: no need to start on the equilibrium manifold, the first step's Newton
+        # correction gets there; a previous solution of the same problem is a good enough start,
+        # otherwise solve the forward statics at the initial actuation (cold: CC guess)
+        prob, p = self.pack(u, loads, gravity, params)
+        last = self._last.get(prob.stations)
+        if last is not None and np.array_equal(np.delete(last.p, prob.P["act"]), np.delete(p, prob.P["act"])):
+            w = last.w.copy()
+        else:
+            prob, sol = self.solve(u, loads, gravity, params)
+            w, p = sol.w.copy(), sol.p.copy()
         act = prob.P["act"]
         newton = prob.newton
         iters = 0
         last_err = np.inf
         stalled = 0
+        # a factorisation from a nearby point (the previous step or call) serves as long as the
+        # iteration contracts fast (chord SQP); otherwise refactor at the current point
+        lu = self._sqp_lu.get(prob.stations) if self._sqp_lu.get(prob.stations) is not None else None
+        progress_measure = np.inf
         for iters in range(1, max_iter + 1):
             # one full-space SQP step: linearise equilibrium and tip together, eliminate dw
-            G, Jnz = newton.evaluate(w, p)
-            lu = newton.factor_at(Jnz)
             if lu is None:
-                raise SolverError(f"{self.robot.name}: inverse statics hit a singular Jacobian at {u}")
+                G, Jnz = newton.evaluate(w, p)
+                lu = newton.factor_at(Jnz)
+                if lu is None:
+                    raise SolverError(f"{self.robot.name}: inverse statics hit a singular Jacobian at {u}")
+                fresh = True
+            else:
+                G = newton.residual(w, p)
+                fresh = False
             rhs = np.column_stack([-G, -prob.dG_dact(w, p)[0].reshape(prob.n_t, -1).T])
             sol_cols = lu.solve(rhs)
             w_newton, S = sol_cols[:, 0], sol_cols[:, 1:]
@@ -791,7 +809,10 @@ class CosseratModel(Model):
                 A, b = self._with_direction_rows(prob, w, w_newton, S, target, A, b)
             trust = 0.25 * span
             step_lo, step_hi = np.maximum(lo - u, -trust), np.minimum(hi - u, trust)
-            du, feasible = equality_bounded_qp(1.0 / span**2, lo - u, A, b, step_lo, step_hi)
+            # the active set of the last step (or the last call) is usually still optimal
+            du, feasible, self._active = warm_qp(1.0 / span**2, lo - u, A, b, step_lo, step_hi,
+                                                 self._active if self._active is not None
+                                                 and self._active.size == u.size else None)
             if not feasible:  # not reachable within this step: move to the closest tip instead
                 mu = math.sqrt(effort_weight)
                 du = bounded_least_squares(np.vstack([A, mu * np.diag(1.0 / span)]),
@@ -811,9 +832,14 @@ class CosseratModel(Model):
             if target.direction is not None:
                 err += L * target.direction_error(prob.tip_tangent(w)[0])
             step = float(np.max(np.abs(du) / span))
-            # the step is quadratically accurate: once the tip is met and the last step was small,
-            # a further step would change the effort by O(step^2) only
-            if err <= tol and step < 1e-3 and float(np.max(np.abs(G_new))) <= 1e-9:
+            measure = err / L + float(np.max(np.abs(G_new))) + step
+            if not fresh and measure > 0.25 * progress_measure:
+                lu = None  # the old factorisation contracts too slowly: refactor next iteration
+            progress_measure = measure
+            # a fresh (Newton) step is quadratically accurate: once the tip is met and the step was
+            # small, another would change the effort by O(step^2) only; chord steps converge
+            # linearly, so they must have stopped moving
+            if err <= tol and step < (1e-3 if fresh else 1e-7) and float(np.max(np.abs(G_new))) <= 1e-9:
                 break
             if step < 1e-12 and float(np.max(np.abs(G_new))) <= 1e-9:
                 break
@@ -821,8 +847,11 @@ class CosseratModel(Model):
             last_err = min(last_err, err)
             if stalled > 8:
                 break
-        self._last[prob.stations] = Solution(w, p, iters, 0.0, lu, 0.0)
-        prob, sol = self.solve(u, loads, gravity, params)
+        self._sqp_lu[prob.stations] = lu
+        sol = Solution(w, p, iters, float(np.max(np.abs(G_new))), lu, 0.0)
+        if sol.residual > 1e-9:  # stopped off the manifold (stalled): land on it at the final actuation
+            prob, sol = self.solve(u, loads, gravity, params, guess=w)
+        self._last[prob.stations] = sol
         shape = prob.shape(sol)
         tip = shape.tip_position
         err = target.error(tip) + L * target.direction_error(shape.tip_tangent)

@@ -44,51 +44,9 @@ from robots.models.cosserat_equations import RodEquations, quat_to_rot, quat_to_
 from robots.models.loads import Loads
 from solvers.collocation import CollocationScheme, transcribe
 from solvers.errors import SolverError
-from solvers.small_qp import bounded_least_squares, equality_bounded_qp
+from solvers.small_qp import bounded_least_squares, warm_qp
 
 SCHEMES = ("backward-euler", "bdf-alpha")
-
-
-def warm_qp(h: np.ndarray, ref: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.ndarray,
-            fixed: np.ndarray | None, cache: dict | None = None) -> tuple[np.ndarray, bool, np.ndarray]:
-    """min 1/2 sum h_i (x_i - ref_i)^2 s.t. A x = b, lo <= x <= hi, trying the active set of the
-    last solve first: one KKT solve when it is still optimal (the usual case from one time step to
-    the next), the exact active-set QP of :mod:`solvers.small_qp` otherwise. ``cache`` keeps the
-    inverse KKT matrix per active set while h and A stay the same (a chord factorisation keeps
-    A fixed over many steps). Returns (x, feasible, fixed)."""
-    n, m = h.size, A.shape[0]
-    if fixed is not None and n - int(fixed.sum()) >= m:
-        F = np.flatnonzero(~fixed)
-        k = F.size
-        key = fixed.tobytes()
-        Kinv = None if cache is None else cache.get(key)
-        if Kinv is None:
-            KKT = np.zeros((k + m, k + m))
-            KKT[:k, :k] = np.diag(h[F])
-            KKT[:k, k:] = A[:, F].T
-            KKT[k:, :k] = A[:, F]
-            try:
-                Kinv = np.linalg.inv(KKT)
-            except np.linalg.LinAlgError:
-                Kinv = None
-            if cache is not None and Kinv is not None:
-                cache[key] = Kinv
-        if Kinv is not None:
-            at_hi = fixed & (np.abs(hi) < np.abs(lo))
-            x = np.where(at_hi, hi, lo) * fixed
-            sol = Kinv @ np.concatenate([h[F] * ref[F], b - A[:, fixed] @ x[fixed]])
-            x[F] = sol[:k]
-            lam = sol[k:]
-            span = 1e-12 * (1.0 + np.max(np.abs(hi - lo)))
-            inside = np.all(x[F] >= lo[F] - span) and np.all(x[F] <= hi[F] + span)
-            if inside:
-                grad = h * (x - ref) + A.T @ lam
-                wrong = np.where(fixed & ~at_hi, -grad, 0.0) + np.where(at_hi, grad, 0.0)
-                if np.max(wrong, initial=0.0) <= 1e-12 * (1.0 + np.max(np.abs(grad))):
-                    return np.clip(x, lo, hi), True, fixed
-    x, feasible = equality_bounded_qp(h, ref, A, b, lo, hi)
-    tol = 1e-12 * (1.0 + np.max(np.abs(hi - lo)))
-    return x, feasible, (x <= lo + tol) | (x >= hi - tol)
 
 
 @dataclass(frozen=True)
