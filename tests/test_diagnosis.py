@@ -159,3 +159,39 @@ def test_generator_effects_differ_from_the_library(tmp_path):
     # ... but both are dead bands of about the same size far from a reversal
     assert abs(gen[40, 0] - lib[40, 0]) < 5e-5
     assert math.isclose(float(np.max(x - gen)), 5e-4, rel_tol=0.1)
+
+
+def test_tension_control_recorded_by_the_cosserat_model(tmp_path):
+    """A tension-driven robot whose 'recording' comes from the Cosserat rod (gravity of the
+    description, marker noise): the pcc kernel in its soft-spring tension limit names gravity."""
+    from planner.datasets.format import Dataset, Marker, Meta, Trial, write_dataset
+    from robots.description import load_robot
+    from robots.models import get_model
+
+    robot = load_robot("seed001-tdcr")
+    rod = get_model("cosserat", robot, actuation="tension")
+    rng = np.random.default_rng(0)
+    U, Y, T, tr, trials = [], [], [], [], []
+    t = 0.0
+    for k in range(12):
+        i, amp = k % 4, 1.5 + 0.5 * (k // 4)
+        for a in np.r_[np.linspace(0, 1, 6)[1:], [1, 1, 1], np.linspace(1, 0, 6)[1:-1]]:
+            u = np.full(4, 0.2)
+            u[i] += amp * a
+            u[(i + 1) % 4] += 0.5 * amp * a * (k % 2)
+            U.append(u)
+            Y.append(rod.forward(u).tip_position + rng.normal(0, 1e-4, 3))
+            T.append(t)
+            tr.append(f"t{k}")
+            t += 0.5
+        trials.append(Trial(f"t{k}", pattern="ramp"))
+    meta = Meta(robot="seed001-tdcr", actuation="tension", markers=(Marker("tip", robot.length),), trials=tuple(trials))
+    write_dataset(Dataset(meta, np.arange(len(U)), np.array(tr, dtype=object), np.array(T), np.array(U),
+                          {"tip": np.array(Y)}), tmp_path / "rec")
+    d = diagnose(tmp_path / "rec").data
+    assert d["model"]["actuation"] == "tension"
+    assert [e["name"] for e in d["effects"]] == ["gravity"]
+    # the weight scale also absorbs what two arcs miss of a sagging rod: about the described weight
+    assert 0.7 < d["effects"][0]["params"]["weight_scale"] < 2.5
+    assert d["residual_rmse_m"] <= 1.5 * d["baseline"]["noise_floor_m"]
+    assert "backlash" in d["not_applicable"] and "tendon_elasticity" in d["not_applicable"]

@@ -110,7 +110,7 @@ class Fitter:
             self.evaluations += 1
             Y = em.predict(p, settle=2).Y
             r = (Y - meas)[seen].reshape(-1)
-            return np.concatenate([r, PRIOR * (np.asarray(p["stiffness"], float) - 1.0)])
+            return np.concatenate([r, PRIOR * (np.atleast_1d(np.asarray(p["stiffness"], float)) - 1.0)])
 
         def jacobian(p: dict) -> np.ndarray:
             self.evaluations += 1

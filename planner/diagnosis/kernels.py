@@ -51,20 +51,27 @@ class PccKernel:
     name = "pcc-statics"
     fast = True
 
-    def __init__(self, robot, actuation: str, stations: list[float], model=None) -> None:
+    def __init__(self, robot, actuation: str, stations: list[float], model=None, max_piece: float | None = None) -> None:
         from robots.models import get_model
 
         if actuation not in ("displacement", "tension"):
             raise ModelInputError(f"model 'pcc-statics' takes tendon displacements or tensions, not {actuation}")
         self.robot = robot
         self.actuation = actuation
-        self.model = model or get_model("pcc-statics", robot)
+        self.n = robot.n_tendons
+        self.m = robot.n_sections
+        # a section under its own weight does not bend as one arc: split long sections into
+        # pieces (virtual tendons of negligible stiffness end there) when the body has mass
+        if max_piece is None:
+            has_mass = robot.backbone.mass_per_length > 0 or any(d.mass > 0 for d in robot.disks)
+            max_piece = robot.length / 2.0 if has_mass else np.inf
+        self.solver_robot, self.piece_of = _pieces(robot, max_piece)
+        self.model = model or get_model("pcc-statics", self.solver_robot)
         self.stations = tuple(float(s) for s in stations)
-        self.m = self.model.m
-        self.n = self.model.n
-        self.section_of = self.model.section_of
-        self.k_desc = self.model._tendon_stiffness_nominal()          # per section
-        self.k_soft = 0.1                                             # N/m, tension-control limit
+        self.n_solver = self.model.n
+        self.section_of = self.model.section_of[:self.n]                  # piece where each tendon ends
+        self.k_desc = self.model._tendon_stiffness_nominal()             # per piece
+        self.k_soft = 0.1                                               # N/m, tension-control limit
         self.sl = self.model.param_slices()
         self._warm: dict = {}
 
@@ -81,20 +88,26 @@ class PccKernel:
     def evaluate(self, U: np.ndarray, gravity: np.ndarray | None, values: dict, jacobian: bool = False,
                  key: str = "") -> KernelOut:
         N, S = U.shape[0], len(self.stations)
-        stiff = np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))
-        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n),
-                  "pretension": np.zeros(self.m) if self.actuation == "tension" else
-                  np.broadcast_to(self.model.parameters()["pretension"].nominal, (self.m,))}
+        mp = self.model.m
+        stiff = np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))[self.piece_of]
+        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n_solver),
+                  "pretension": np.zeros(mp) if self.actuation == "tension" else
+                  np.broadcast_to(self.model.parameters()["pretension"].nominal, (mp,))}
+        if self.n_solver > self.n:                                       # virtual tendons: idle
+            U = np.hstack([U, np.zeros((N, self.n_solver - self.n))])
         if self.actuation == "tension":
-            params["tendon_stiffness"] = np.full(self.m, self.k_soft)
+            params["tendon_stiffness"] = np.full(mp, self.k_soft)
             Q = U / self.k_soft
         else:
             params["tendon_stiffness"] = self.k_desc * float(values.get("tendon_stiffness_scale", 1.0))
-            params["tendon_hardening"] = np.full(self.m, float(values.get("tendon_hardening", 0.0)))
+            params["tendon_hardening"] = np.full(mp, float(values.get("tendon_hardening", 0.0)))
             Q = U
         P = np.empty((N, S, 3))
         R = np.empty((N, S, 3, 3))
         T = np.empty((N, self.n))
+        # piece -> section summation of the stiffness columns
+        agg = np.zeros((mp, self.m))
+        agg[np.arange(mp), self.piece_of] = 1.0
         if jacobian:
             sizes = self.role_sizes()
             dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
@@ -108,12 +121,12 @@ class PccKernel:
             res = self.model.solve_batch(Q[rows], theta=theta, warm=self._warm.get(wkey), stations=self.stations,
                                          sensitivities=jacobian)
             self._warm[wkey] = res.bend
-            P[rows], R[rows], T[rows] = res.positions, res.rotations, res.tension
+            P[rows], R[rows], T[rows] = res.positions, res.rotations, res.tension[:, :self.n]
             if jacobian:
                 Dp, Dr = res.d_positions, res.d_rotations
                 sl = self.sl
-                dP["stiffness_scale"][rows] = Dp[..., sl["bending_stiffness_scale"]]
-                dR["stiffness_scale"][rows] = Dr[..., sl["bending_stiffness_scale"]]
+                dP["stiffness_scale"][rows] = Dp[..., sl["bending_stiffness_scale"]] @ agg
+                dR["stiffness_scale"][rows] = Dr[..., sl["bending_stiffness_scale"]] @ agg
                 dP["gravity"][rows] = Dp[..., sl["gravity"]]
                 dR["gravity"][rows] = Dr[..., sl["gravity"]]
                 if self.actuation == "displacement":
@@ -122,15 +135,46 @@ class PccKernel:
                     dR["tendon_stiffness_scale"][rows] = (Dr[..., sl["tendon_stiffness"]] @ kd)[..., None]
                     dP["tendon_hardening"][rows] = Dp[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
                     dR["tendon_hardening"][rows] = Dr[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
-                    dPu[rows] = Dp[..., sl["zero_offset"]]
-                    dRu[rows] = Dr[..., sl["zero_offset"]]
+                    dPu[rows] = Dp[..., sl["zero_offset"]][..., :self.n]
+                    dRu[rows] = Dr[..., sl["zero_offset"]][..., :self.n]
                 else:
-                    dPu[rows] = Dp[..., sl["zero_offset"]] / self.k_soft
-                    dRu[rows] = Dr[..., sl["zero_offset"]] / self.k_soft
+                    dPu[rows] = Dp[..., sl["zero_offset"]][..., :self.n] / self.k_soft
+                    dRu[rows] = Dr[..., sl["zero_offset"]][..., :self.n] / self.k_soft
         out = KernelOut(P, R, T)
         if jacobian:
             out.dP, out.dR, out.dPu, out.dRu = dP, dR, dPu, dRu
         return out
+
+
+def _pieces(robot, max_piece: float):
+    """The robot with each section longer than ``max_piece`` split into equal pieces by virtual
+    tendons (offset 1 mm, stiffness 1e-3 N/m, never commanded), and the section of every piece."""
+    import copy
+
+    from robots.description import load_dict
+
+    bounds = robot.section_bounds()
+    extra, piece_of = [], []
+    for k, (a, b) in enumerate(bounds):
+        count = int(max(1, np.ceil((b - a) / max_piece - 1e-9))) if np.isfinite(max_piece) else 1
+        for j in range(1, count):
+            extra.append({"name": f"_piece_{k}_{j}", "offset": 0.001, "angle": 0.0, "end": a + (b - a) * j / count,
+                          "max_tension": 1.0, "stiffness": 1e-3})
+        piece_of += [k] * count
+    if not extra:
+        return robot, np.arange(len(bounds))
+
+    def clean(d):
+        if isinstance(d, dict):
+            return {k: clean(v) for k, v in d.items() if v is not None}
+        if isinstance(d, list):
+            return [clean(x) for x in d]
+        return d
+
+    raw = clean(copy.deepcopy(robot.to_dict()))
+    raw["tendons"] = list(raw["tendons"]) + extra
+    raw["name"] = f"{robot.name}-pieces"
+    return load_dict(raw, source=f"{robot.name} (split into pieces of <= {max_piece:.3g} m)"), np.array(piece_of)
 
 
 class GenericKernel:

@@ -77,7 +77,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
 
         def residual(p):
             r = (em.predict(p).Y - meas)[seen].reshape(-1)
-            return np.concatenate([r, 1e-4 * (np.asarray(p["stiffness"], float) - 1.0)])
+            return np.concatenate([r, 1e-4 * (np.atleast_1d(np.asarray(p["stiffness"], float)) - 1.0)])
 
         t0 = time.perf_counter()
         fd = fit(residual, params, jacobian=None, initial=fitter.start([]), max_nfev=60 * 20, xtol=1e-8, ftol=1e-9)
