@@ -33,7 +33,8 @@ GAP_RATIO = 1.15
 MIN_SHARE = 0.15
 MIN_FLOOR_SHARE = 0.3
 CONSISTENCY = 0.95
-REFIT_TOP = 3
+REFIT_TOP = 5
+QUICK_NFEV = 15      # refits that rank the candidates; the winner is then refitted to convergence
 
 
 @dataclass
@@ -191,7 +192,7 @@ def greedy(fitter: Fitter, nominal: Stage, candidates: list[Effect], floor: floa
                 continue
             effects = current.effects + [e]
             x0 = fitter.start(effects, current.x, start)
-            st = fitter.fit(effects, x0, label=f"fit +{e.name}")
+            st = fitter.fit(effects, x0, max_nfev=QUICK_NFEV, label=f"fit +{e.name}")
             r_new = fitter.residuals(st, "val")
             tr.stage = st
             tr.val_mse_before, tr.val_mse_after = mse_cur, _mse(r_new)
@@ -219,6 +220,11 @@ def greedy(fitter: Fitter, nominal: Stage, candidates: list[Effect], floor: floa
         if not passing:
             break
         best = min(passing, key=lambda t: t.val_mse_after)
+        refined = fitter.fit(best.stage.effects, best.stage.x, max_nfev=40, label=f"refine +{best.name}")
+        r_ref = fitter.residuals(refined, "val")
+        if _mse(r_ref) <= best.val_mse_after:
+            best.stage, best.val_mse_after, best._residual_val = refined, _mse(r_ref), r_ref  # type: ignore[attr-defined]
+            best.params = refined.effect_params(next(e for e in refined.effects if e.name == best.name))
         best.accepted = True
         best.reason = (f"accepted: validation RMSE {math.sqrt(best.val_mse_before) * 1e3:.3g} -> "
                        f"{math.sqrt(best.val_mse_after) * 1e3:.3g} mm")

@@ -74,7 +74,7 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
             skipped[name] = why
         else:
             candidates.append(e)
-    total = 2 + 3 * (len(candidates) + 3) + 2
+    total = 2 + 3 * (2 * len(candidates) + 1) + 2
     progress = (progress_factory or _null)(total, "diagnose")
     fitter = Fitter(prep, kernel, rows, progress=lambda k, note="": progress.update(k, note))
     x0 = fitter.start(declared)
