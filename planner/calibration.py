@@ -209,7 +209,8 @@ def default_fit_names(model) -> list[str]:
 
 
 def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names: list[str] | None = None,
-              fixed: dict | None = None, train_split: str = "train", loss: str = "linear", f_scale: float = 0.005,
+              fixed: dict | None = None, train_split: str = "train", loss: str = "soft_l1",
+              f_scale: float | None = None,
               max_nfev: int = 200, starts: int = 1, model_options: dict | None = None, prior: float = 1e-3,
               marker_offset: str = "tangent", progress: Callable[[int, str], Any] | None = None,
               model=None) -> Calibration:
@@ -217,7 +218,9 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
 
     ``fit_names``: model parameters to fit (default: the model's calibration defaults);
     ``fixed``: values for model parameters held fixed (others stay nominal). ``loss``/``f_scale``:
-    scipy's robust loss (``soft_l1`` with f_scale in m limits the pull of outliers).
+    scipy's least-squares loss; the default ``soft_l1`` with ``f_scale`` = 1.5 % of the robot length
+    (m) limits the pull of samples no static model can explain (slack, the loading/unloading gap)
+    and was chosen by cross-validation over the pattern families of the OpenCR train splits.
     ``prior``: weight (m per natural unit of a parameter) of a weak pull of the model parameters
     towards their nominal values; it only decides directions the data cannot see at all (e.g. the
     overall stiffness level when no force is measured), and is left out of the identifiability
@@ -253,7 +256,7 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     def full(p: dict) -> dict:
         out = dict(base_params)
         out.update({k: np.asarray(v, dtype=float) for k, v in p.items() if k in specs})
-        return {k: (float(v) if specs[k].size == 1 else np.asarray(v)) for k, v in out.items()}
+        return {k: (float(np.asarray(v).reshape(-1)[0]) if specs[k].size == 1 else np.asarray(v)) for k, v in out.items()}
 
     predictor = MarkerPredictor(model, [m.s for m in markers], train.act)
     offsets0 = np.array([m.offset for m in markers])           # (M, 3)
@@ -262,6 +265,7 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     body0 = P0 + np.einsum("nmab,mb->nma", R0b, offsets0)
     R0, t0 = kabsch(body0[seen], meas[seen])
     length = float(getattr(robot, "length", 1.0))
+    f_scale = 0.015 * length if f_scale is None else float(f_scale)
     parameters = [Parameter(n, np.asarray(specs[n].nominal, float) if n not in (fixed or {}) else base_params[n],
                             specs[n].lower, specs[n].upper, specs[n].size, specs[n].unit) for n in names]
     parameters += [Parameter("reg_rotation", np.zeros(3), -0.6, 0.6, 3, "rad"),

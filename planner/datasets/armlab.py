@@ -20,10 +20,13 @@ Conversion:
   alone moves the tip (train lines only), checks they are about 120 degrees apart and sets the
   description's angles 0, +-120, +-240 so the order matches the data's handedness;
 * **robot**: no description is published, so the reader writes ``robot.toml`` into the dataset with
-  assumed values (marked ``# assumed``): length 0.09 m and routing radius 6 mm from the workspace
-  extent (10 mm of cable bends the tip about 1.7 rad, and a 66 mm sideways / 40 mm axial excursion
-  of a circular arc fits a 90 mm section), a 1 mm spring-steel backbone, 20 g of disks. Calibration
-  fits stiffness, zero offsets and the registration.
+  assumed values (marked ``# assumed``): length 0.11 m (a circular-arc locus through each
+  single-cable line fits effective lengths of 100-130 mm, marker stalk included), routing radius
+  5 mm (10 mm of cable bends the tip about 1.3-1.7 rad), a soft backbone that compresses axially
+  (pulling two cables by the same amount bends the tip no further than pulling one: the common
+  mode shortens the backbone), 20 g of disks. Calibration fits stiffnesses, routing radius, zero
+  offsets and the registration; the length is not identifiable separately from the marker stalk
+  (train fits with 0.09, 0.11 and 0.13 m differ by 0.01 mm).
 """
 
 from __future__ import annotations
@@ -101,7 +104,7 @@ def cable_directions(a: np.ndarray, p: np.ndarray, train_rows: np.ndarray) -> tu
     return dirs, axis
 
 
-def convert(path: Path, length: float = 0.09, routing_radius: float = 0.006) -> tuple[Dataset, str]:
+def convert(path: Path, length: float = 0.11, routing_radius: float = 0.005) -> tuple[Dataset, str]:
     """Read ``Dataset.txt``; return the dataset and the text of its ``robot.toml``."""
     data = read_grid(path)
     a, p = data[:, :3], data[:, 3:] / 1000.0
@@ -167,12 +170,14 @@ def robot_toml(length: float, routing_radius: float, angles: list[float]) -> str
         "gravity = [0.0, 0.0, 0.0]   # unknown mounting: calibration fits it",
         "",
         "[backbone]",
-        f"length = {length!r}          # m, assumed: from the workspace extent",
-        "outer_radius = 0.0005      # m, assumed",
+        f"length = {length!r}          # m; assumed: circular-arc fits of the single-cable lines give 100-130 mm",
+        "outer_radius = 0.0005      # m; assumed: unknown (EI and EA are scaled by calibration)",
         "inner_radius = 0.0",
-        "youngs_modulus = 2e+11     # Pa, assumed spring steel (calibration scales EI)",
+        "youngs_modulus = 1e+09     # Pa; assumed: soft backbone (calibration scales EI)",
+        "axial_modulus = 2e+06      # Pa; assumed: pulling two cables bends no more than pulling one, so the "
+        "common-mode pull compresses the backbone (calibration scales EA)",
         "poisson_ratio = 0.3",
-        "density = 7850             # kg/m^3, assumed",
+        "density = 1200             # kg/m^3; assumed: polymer",
         "",
         "[actuation]",
         'mode = "displacement"      # cable shortening, 0..10 mm',
@@ -182,15 +187,15 @@ def robot_toml(length: float, routing_radius: float, angles: list[float]) -> str
             "",
             "[[tendons]]",
             f'name = "cable_{i + 1}"',
-            f"offset = {routing_radius!r}      # m, assumed",
+            f"offset = {routing_radius!r}      # m; assumed: 10 mm of cable bends the tip 1.3-1.7 rad",
             f"angle = {ang!r}   # rad, order matched to the data's handedness",
             f"end = {length!r}",
-            "max_tension = 50.0         # N, assumed",
+            "max_tension = 50.0         # N; assumed: not published",
             "max_displacement = 0.0101  # m (the grid reaches 10 mm)",
             "min_displacement = -0.001",
-            "stiffness = 5000.0         # N/m, assumed",
+            "stiffness = 100000.0       # N/m; assumed: stiff cables",
         ]
     n_disks = 10
     for j in range(1, n_disks + 1):
-        lines += ["", "[[disks]]", f"s = {length * j / n_disks!r}", "mass = 0.002   # kg, assumed", "radius = 0.01"]
+        lines += ["", "[[disks]]", f"s = {length * j / n_disks!r}", "mass = 0.002   # kg; assumed: 20 g of disks", "radius = 0.01"]
     return "\n".join(lines) + "\n"

@@ -6,18 +6,22 @@ A fast mechanics model for calibration and planning on position-controlled robot
 ``b_k = theta_k (cos phi_k, sin phi_k)`` (the convention of :mod:`robots.models.constant_curvature`).
 The shape minimises the potential energy over such shapes (a Ritz solution of the rod statics):
 
-    E(b) = 1/2 sum_k (EI_k / L_k) |b_k|^2  +  sum_i k_i Phi(x_i)  -  sum_j m_j g . p_j(b)
+    E(b, c) = 1/2 sum_k [(EI_k / L_k) |b_k|^2 + EA_k L_k c_k^2]  +  sum_i k_i Phi(x_i)  -  sum_j m_j g . p_j(b, c)
 
-* backbone bending: EI_k = s_k E I (``bending_stiffness_scale`` s_k per section);
+* backbone bending: EI_k = s_k E I (``bending_stiffness_scale`` s_k per section); axial compression
+  (``axial=True``, the default): section k shortens by the strain c_k to L_k (1 - c_k) with
+  EA_k = a_k E_a A (``axial_stiffness_scale``); a stiff metal rod barely compresses, a soft backbone
+  turns the common-mode pull of its tendons into shortening;
 * tendon i (routing radius r_i, angle alpha_i + delta_i, ending in section e_i) is stretched by
-  ``x_i = q_i + z_i + P_k / k_i - sum_{k <= e_i} rho_k r_i (cos a_i, sin a_i) . b_k`` where q_i is the
-  commanded displacement (positive = shortened), z_i a zero offset, P the section's pretension and
-  the sum the geometric shortening of the tendon path through every section it crosses (exact for
-  circular arcs with parallel routing; rho_k = ``routing_radius_scale``). Its tension is
-  ``T_i = k_i sigma(x_i)`` with the smooth slack ``sigma(x) = (x + sqrt(x^2 + eps^2)) / 2``
-  (>= 0: a slack tendon carries nothing) and ``Phi = integral of sigma``. The smoothing error is
-  bounded: ``0 < sigma(x) - max(x, 0) <= eps / 2`` (so |T - T_exact| <= k eps / 2, 0.08 N for
-  k = 8000 N/m and the default eps = 0.02 mm), decaying as eps^2 / (4 |x|) away from the kink;
+  ``x_i = q_i + z_i + P_k / k_i - sum_{k <= e_i} [rho_k r_i (cos a_i, sin a_i) . b_k + L_k c_k]`` where q_i
+  is the commanded displacement (positive = shortened), z_i a zero offset, P the section's
+  pretension and the sum the geometric shortening of the tendon path through every section it
+  crosses (exact for circular arcs with parallel routing; rho_k = ``routing_radius_scale``). Its
+  tension is ``T_i = k_i sigma(x_i) (1 + h_k sigma(x_i))`` (h_k = ``tendon_hardening``, 0 = linear) with
+  the smooth slack ``sigma(x) = (x + sqrt(x^2 + eps^2)) / 2`` (>= 0: a slack tendon carries nothing)
+  and ``Phi`` its integral. The smoothing error is bounded: ``0 < sigma(x) - max(x, 0) <= eps / 2``
+  (so |T - T_exact| <= k eps / 2 for h = 0: 0.08 N for k = 8000 N/m and the default eps = 0.02 mm),
+  decaying as eps^2 / (4 |x|) away from the kink;
 * gravity acts on the disks of the description and on the backbone's own mass (lumped at four
   points per section); ``gravity`` (m/s^2, base frame) is a parameter so calibration can fit its
   direction and magnitude when the mounting is unknown.
@@ -143,7 +147,7 @@ class PccStaticsModel(Model):
                             "gravity")
 
     def __init__(self, robot, slack_width: float = 2e-5, points_per_section: int = 20, max_iterations: int = 60,
-                 tol: float = 1e-12, jit: bool = True) -> None:
+                 tol: float = 1e-12, jit: bool = True, axial: bool = True) -> None:
         super().__init__(robot)
         if robot.n_tendons == 0:
             raise ModelInputError(f"model 'pcc-statics' needs tendons; robot '{robot.name}' has none")
@@ -154,6 +158,8 @@ class PccStaticsModel(Model):
         self.max_iterations = max_iterations
         self.tol = tol
         self.jit = jit
+        self.axial = bool(axial)
+        self.dof = 3 if self.axial else 2      # per section: bend vector (2) [+ axial compression strain]
         self.bounds = robot.section_bounds()
         self.lengths = np.array([b - a for a, b in self.bounds])
         self.m = len(self.bounds)
@@ -183,7 +189,7 @@ class PccStaticsModel(Model):
         k0 = self._tendon_stiffness_nominal()
         lo_d, hi_d = self.robot.displacement_bounds()
         span = np.concatenate([np.abs(lo_d[np.isfinite(lo_d)]), np.abs(hi_d[np.isfinite(hi_d)])])
-        zmax = max(0.005, 0.2 * float(span.max())) if span.size else 0.01
+        zmax = max(0.01, 0.5 * float(span.max())) if span.size else 0.01
         pre0 = float(self.robot.effects.get("pretension", 0.0))
         return {
             "bending_stiffness_scale": ParamSpec(tuple([1.0] * m), 0.05, 20.0, "1", m,
@@ -202,6 +208,9 @@ class PccStaticsModel(Model):
             "tendon_hardening": ParamSpec(tuple([0.0] * m), 0.0, 2000.0, "1/m", m,
                                           "tension-stiffening of the tendons ending in each section: "
                                           "T = k s (1 + c s) for stretch s (toe region of cables and drives)"),
+            "axial_stiffness_scale": ParamSpec(tuple([1.0] * m), 1e-4, 10.0, "1", m,
+                                               "axial stiffness EA of each section relative to the description's "
+                                               "(compression under the tendon pull; only with axial=True)"),
             "gravity": ParamSpec(tuple(float(g) for g in self.robot.gravity), -20.0, 20.0, "m/s^2", 3,
                                  "gravity in the base frame (its norm absorbs a wrong mass)"),
         }
@@ -264,18 +273,31 @@ class PccStaticsModel(Model):
         frames = []
         for k in range(self.m):
             frames.append((p0, R0))
-            p, R = _arc_local(B[2 * k], B[2 * k + 1], self.lengths[k], 1.0)
+            p, R = _arc_local(*self._section_vars(B, k), 1.0)
             p0, R0 = p0 + R0 @ p, R0 @ R
         for i in order:
             k, frac = self._section_frac(stations[i])
             pk, Rk = frames[k]
-            p, R = _arc_local(B[2 * k], B[2 * k + 1], self.lengths[k], frac)
+            p, R = _arc_local(*self._section_vars(B, k), frac)
             out_p[i], out_R[i] = pk + Rk @ p, Rk @ R
         return out_p, out_R
 
+    def _section_vars(self, B, k: int):
+        """(bx, by, current length) of section k from the state vector."""
+        bx, by = B[self.dof * k], B[self.dof * k + 1]
+        length = self.lengths[k] * (1 - B[self.dof * k + 2]) if self.axial else self.lengths[k]
+        return bx, by, length
+
+    def arcs(self, state) -> list[Arc]:
+        """Circular arcs of a solved state (bend vector and compressed length per section)."""
+        b = np.asarray(state, dtype=float)
+        d = self.dof
+        return [Arc(b[d * k], b[d * k + 1], self.lengths[k] * (1 - b[d * k + 2]) if self.axial else self.lengths[k])
+                for k in range(self.m)]
+
     def _build(self) -> None:
         m, n = self.m, self.n
-        B = ca.SX.sym("b", 2 * m)
+        B = ca.SX.sym("b", self.dof * m)
         q = ca.SX.sym("q", n)
         th = ca.SX.sym("theta", self.n_params)
         sl = self._slices
@@ -286,11 +308,16 @@ class PccStaticsModel(Model):
         pre = th[sl["pretension"]]
         rho = th[sl["routing_radius_scale"]]
         hard = th[sl["tendon_hardening"]]
+        axial = th[sl["axial_stiffness_scale"]]
+        EA = self.robot.backbone.axial_stiffness
         g = th[sl["gravity"]]
         EI = self.robot.backbone.bending_stiffness
         energy = 0
         for k in range(m):
-            energy += 0.5 * EI * scale[k] / self.lengths[k] * (B[2 * k] ** 2 + B[2 * k + 1] ** 2)
+            bx, by = B[self.dof * k], B[self.dof * k + 1]
+            energy += 0.5 * EI * scale[k] / self.lengths[k] * (bx ** 2 + by ** 2)
+            if self.axial:
+                energy += 0.5 * EA * axial[k] * self.lengths[k] * B[self.dof * k + 2] ** 2
         eps = self.eps
         tensions = []
         for i, t in enumerate(self.robot.tendons):
@@ -305,7 +332,9 @@ class PccStaticsModel(Model):
                 else:
                     span = t.twist * (s1 - s0)
                     c, s = (ca.sin(a0 + span) - ca.sin(a0)) / span, (ca.cos(a0) - ca.cos(a0 + span)) / span
-                short += rho[k] * t.offset * (c * B[2 * k] + s * B[2 * k + 1])
+                short += rho[k] * t.offset * (c * B[self.dof * k] + s * B[self.dof * k + 1])
+                if self.axial:
+                    short += self.lengths[k] * B[self.dof * k + 2]
             x = q[i] + z[i] + pre[e] / k_i - short
             root = ca.sqrt(x * x + eps * eps)
             c_i = hard[e]
@@ -343,7 +372,7 @@ class PccStaticsModel(Model):
 
     def _kin_function(self, stations: tuple[float, ...]) -> ca.Function:
         if stations not in self._kin_cache:
-            B = ca.SX.sym("b", 2 * self.m)
+            B = ca.SX.sym("b", self.dof * self.m)
             ps, Rs = self._kinematics(B, list(stations))
             P = ca.horzcat(*ps)                     # 3 x S
             Rm = ca.horzcat(*[ca.reshape(R, 9, 1) for R in Rs])   # 9 x S (column-major)
@@ -373,7 +402,7 @@ class PccStaticsModel(Model):
         if not np.all(np.isfinite(U)):
             raise ModelInputError(f"{self.robot.name}: displacements must be finite")
         theta = self.pack(params) if theta is None else np.asarray(theta, dtype=float)
-        N, M2 = U.shape[0], 2 * self.m
+        N, M2 = U.shape[0], self.dof * self.m
         Bm = np.zeros((N, M2)) if warm is None else np.array(warm, dtype=float).reshape(N, M2)
         converged = np.zeros(N, dtype=bool)
         active = np.arange(N)
@@ -438,9 +467,13 @@ class PccStaticsModel(Model):
         u = self.check_actuation(u, what="displacement")
         res = self.solve_batch(u[None, :], params, warm=warm)
         b = res.bend[0]
-        arcs = [Arc(b[2 * k], b[2 * k + 1], self.lengths[k]) for k in range(self.m)]
-        shape = backbone_from_arcs(arcs, options.get("points_per_section", self.points_per_section))
-        shape.info = {"bend": b.tolist(), "arcs": [(a.theta, a.phi, a.length) for a in arcs],
+        arcs = self.arcs(b)
+        pps = options.get("points_per_section", self.points_per_section)
+        shape = backbone_from_arcs(arcs, pps)
+        # material arc length (of the undeformed backbone), so markers at s stay attached when the
+        # sections compress
+        shape.s = np.concatenate([[0.0]] + [a + (b_ - a) * np.arange(1, pps + 1) / pps for a, b_ in self.bounds])
+        shape.info = {"state": b.tolist(), "arcs": [(a.theta, a.phi, a.length) for a in arcs],
                       "tensions": res.tension[0].tolist(), "converged": bool(res.converged[0]),
                       "iterations": res.iterations}
         if not res.converged[0]:
@@ -453,7 +486,7 @@ class PccStaticsModel(Model):
         (order of :meth:`parameters`) when ``jacobian``; ``warm`` / the returned state are bend
         vectors to start the next solve from."""
         U = np.atleast_2d(np.asarray(U, dtype=float))
-        if warm is not None and np.shape(warm) != (U.shape[0], 2 * self.m):
+        if warm is not None and np.shape(warm) != (U.shape[0], self.dof * self.m):
             warm = None
         res = self.solve_batch(U, params, warm=warm, stations=tuple(stations), sensitivities=jacobian)
         return res.positions, res.rotations, res.d_positions, res.d_rotations, res.bend
@@ -479,10 +512,15 @@ class PccStaticsModel(Model):
             t["angle"] = float(t["angle"] + get("tendon_angle_offset")[i])
             t["stiffness"] = float(get("tendon_stiffness")[self.section_of[i]])
         raw["gravity"] = [float(v) for v in get("gravity")]
+        axial = get("axial_stiffness_scale")
+        mean_axial = float(np.exp(np.sum(self.lengths * np.log(axial)) / self.lengths.sum()))
+        raw["backbone"]["axial_modulus"] = float(self.robot.backbone.axial_modulus * mean_axial)
         rest = {
             "bending_stiffness_scale": (scale / mean_scale).tolist(),
+            "axial_stiffness_scale": (axial / mean_axial).tolist(),
             "zero_offset": get("zero_offset").tolist(),
             "pretension": get("pretension").tolist(),
             "routing_radius_scale": get("routing_radius_scale").tolist(),
+            "tendon_hardening": get("tendon_hardening").tolist(),
         }
         return raw, rest

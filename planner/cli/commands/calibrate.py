@@ -18,9 +18,9 @@ def register(sub, common) -> None:
     p.add_argument("--model", default="pcc-statics", help="mechanics model (default pcc-statics; see `crp models`)")
     p.add_argument("--out", help="calibrated description to write (.toml; a .calibration.json goes beside it)")
     p.add_argument("--fit", help="comma-separated model parameters to fit (default: the model's calibration defaults)")
-    p.add_argument("--loss", default="linear", choices=("linear", "soft_l1", "huber", "cauchy"),
-                   help="least-squares loss (robust losses limit outliers' pull)")
-    p.add_argument("--f-scale", type=float, default=0.005, help="robust loss scale in m (default 0.005)")
+    p.add_argument("--loss", default="soft_l1", choices=("linear", "soft_l1", "huber", "cauchy"),
+                   help="least-squares loss (default soft_l1: limits the pull of samples no static model explains)")
+    p.add_argument("--f-scale", type=float, help="robust loss scale in m (default 1.5 %% of the robot length)")
     p.add_argument("--marker-offset", default="tangent", choices=("tangent", "full", "none"),
                    help="fit each marker's offset along the tangent (default), in 3-D, or not at all")
     p.add_argument("--max-nfev", type=int, default=200, help="least-squares evaluation budget")

@@ -1,0 +1,59 @@
+"""``crp validate opencr``: calibrate on the OpenCR FTDCR authors' train split, report the tip
+error on their val split (never fitted), for v4 and v6.
+
+Targets (issue 9): v4 val mean tip error <= 5 mm; beside it the authors' own published held-out
+result after system identification, 7.7 mm on v4 (4.1 % of 186.5 mm), which v4 must beat and v6
+is held to in % of length. Each case carries RMS, 95th percentile, max and the per-pattern means.
+"""
+
+from __future__ import annotations
+
+import os
+
+from planner.validation import case, shared_path, skipped, suite_result
+
+SUITE = "opencr"
+SUMMARY = "OpenCR FTDCR v4/v6: calibrate on the authors' train split, tip error on their val split"
+
+PUBLISHED_MM = 7.7
+PUBLISHED_PCT = 4.1
+
+
+def _details(e: dict) -> dict:
+    return {"rms_mm": e["rms_mm"], "p95_mm": e["p95_mm"], "max_mm": e["max_mm"], "mean_pct": e["mean_pct"],
+            "n": e["n"], "by_pattern_mean_mm": {k: round(v["mean_mm"], 3) for k, v in e["by_pattern"].items() if v.get("n")}}
+
+
+def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
+    if not shared_path("data", "opencr-ftdcr").is_dir():
+        return skipped(SUITE, f"reference data not found at {shared_path('data', 'opencr-ftdcr')}")
+    from planner.calibration import calibrate
+    from planner.datasets import converted, read_dataset
+    from robots.description import load_robot
+
+    model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")
+    versions = ["v4"] if quick else ["v4", "v6"]
+    bar = progress_factory(len(versions), "opencr") if progress_factory else None
+    cases, extra = [], {"model": model, "fits": {}}
+    for v in versions:
+        ds = read_dataset(converted(f"opencr-{v}"))
+        robot = load_robot(ds.resolve_robot())
+        cal = calibrate(ds, robot, model, max_nfev=12 if quick else 200)
+        val, train = cal.errors["val"], cal.errors["train"]
+        d = _details(val)
+        if v == "v4":
+            cases.append(case("v4 val: mean tip error", val["mean_mm"], "mm", 5.0, "lower", **d))
+            cases.append(case("v4 val: mean tip error vs the authors' published 7.7 mm", val["mean_mm"], "mm",
+                              PUBLISHED_MM, "lower"))
+        else:
+            cases.append(case(f"{v} val: mean tip error, % of length (authors' v4 result: 4.1 %)", val["mean_pct"],
+                              "% of length", PUBLISHED_PCT, "lower", mean_mm=val["mean_mm"], **{k: x for k, x in d.items()
+                                                                                              if k != "mean_pct"}))
+        extra["fits"][v] = {"train_mean_mm": train["mean_mm"], "val_mean_mm": val["mean_mm"],
+                            "fit_s": cal.timing["fit_s"], "evaluations": cal.fit.nfev if cal.fit else None,
+                            "gauges": cal.identifiability.get("gauges", [])}
+        if bar:
+            bar.update(1, v)
+    if bar:
+        bar.close()
+    return suite_result(SUITE, cases, **extra)

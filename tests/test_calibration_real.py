@@ -1,0 +1,38 @@
+"""Full calibrations on the real recordings (slow): the validation suites' tables."""
+
+import json
+import subprocess
+
+import pytest
+
+from tests.conftest import crp_command
+
+
+@pytest.mark.slow
+def test_validate_opencr(shared):
+    proc = subprocess.run(crp_command() + ["validate", "opencr", "--json"], capture_output=True, text=True, timeout=1800)
+    data = json.loads(proc.stdout)
+    assert data["suite"] == "opencr" and len(data["cases"]) == 3
+    v4 = data["cases"][0]
+    assert v4["unit"] == "mm" and v4["target"] == 5.0
+    assert v4["value"] < 7.7                     # beats the authors' published held-out result
+    assert set(v4["by_pattern_mean_mm"]) >= {"all3-same", "s-curve", "spiral"}
+
+
+@pytest.mark.slow
+def test_validate_armlab_quick(shared):
+    proc = subprocess.run(crp_command() + ["validate", "armlab", "--quick", "--json"], capture_output=True, text=True,
+                          timeout=1800)
+    data = json.loads(proc.stdout)
+    assert data["suite"] == "armlab"
+    held = data["cases"][0]
+    assert held["value"] is not None and held["n"] > 1000
+
+
+@pytest.mark.slow
+def test_bench_calibrate_shape(shared):
+    proc = subprocess.run(crp_command() + ["bench", "calibrate", "--json"], capture_output=True, text=True, timeout=3600)
+    assert proc.returncode == 0, proc.stderr
+    data = json.loads(proc.stdout)
+    assert data["bench"] == "calibrate" and len(data["figures"]) >= 6 and len(data["ratios"]) == 3
+    assert data["baseline_agreement_max_mm"] < 1e-3
