@@ -231,6 +231,8 @@ def text_report(d: dict) -> str:
         if "max_relative_change" in v:
             lines.append(f"  stiffness refitted by {key}: {100 * v['max_relative_change']:.0f} % apart (z = {v['z']:.1f})"
                          f"{' <- drifts' if v['drifts'] else ''}")
+    for w in d.get("warnings", []):
+        lines.append(f"Warning: {w}")
     cov = d["coverage"]
     lines += ["", f"Coverage: {cov['rating']}"]
     lines += [f"  - {p}" for p in cov["problems"]]

@@ -64,6 +64,10 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
                       if hasattr(robot_obj, "tendons") else set()) | {float(getattr(robot_obj, "length", 0.0))} - {0.0})
     kernel = make_kernel(robot_obj, actuation, stations, model)
     check_dataset(ds, robot_obj, kernel)
+    warnings = []
+    if ds.loads is not None and np.any(np.abs(ds.loads[:, :3]) > 0):
+        warnings.append(f"the dataset's external loads (load_fx/fy/fz) are not modelled by '{kernel.name}': their "
+                        "effect shows as part of the gap")
     candidates, skipped = [], {}
     for name in EFFECTS:
         if name in with_effects:
@@ -82,6 +86,9 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
     r_train = fitter.residuals(nominal, "train")
     floor = noise_floor(prep, r_train, rows["train"])
     fl = floor["value_m"]
+    if floor["method"] == "residual_roughness":
+        warnings.append("no holds or replicate commands: the noise floor is the roughness of the nominal fit's "
+                        "residuals along each trial (an upper bound when the model error varies quickly)")
     if not np.isfinite(fl) or fl <= 0:
         raise DatasetError("cannot estimate a noise floor: no holds, no replicate commands and too few samples per trial")
     stages, tried = greedy(fitter, nominal, candidates, fl,
@@ -95,4 +102,5 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
 
     data_out = assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, declared, candidates,
                         kernel, seconds=time.perf_counter() - t_start)
+    data_out["warnings"] = warnings
     return Diagnosis(data_out, prep, fitter, stages, tried, res)
