@@ -68,7 +68,8 @@ class Fitter:
     def _initial_registration(self) -> tuple[np.ndarray, np.ndarray]:
         """Kabsch between the nominal model's markers and the measured ones (train)."""
         em = EffectModel(self.kernel, [], self.ctxs["train"], self.marker_s, self.offsets, np.eye(3), key="reg")
-        x = {"stiffness": np.ones(self.kernel.role_sizes()["stiffness_scale"]), "reg_rotation": np.zeros(3),
+        x = {"stiffness": np.ones(self.kernel.role_sizes()["stiffness_scale"]),
+             "tendon_angle": np.zeros(self.kernel.role_sizes().get("tendon_angle", 0)), "reg_rotation": np.zeros(3),
              "reg_translation": np.zeros(3), "reg_marker_offset": np.zeros(len(self.marker_s))}
         Y = em.predict(x).Y
         rows = self.rows["train"]
@@ -104,13 +105,22 @@ class Fitter:
         params = em.parameters(self.t0, self.length)
         rows = self.rows["train"]
         meas, seen = self.meas[rows], self.seen[rows]
-        m = params[0].size
+        # weak prior on the stiffness (towards the description) and the tendon angles (towards 0):
+        # it only decides directions the data cannot see (e.g. turning every tendon and the tracker
+        # the opposite ways about the axis)
+        m = params[0].size + (params[1].size if params[1].name == "tendon_angle" else 0)
+
+        def prior_rows(p: dict) -> np.ndarray:
+            out = np.atleast_1d(np.asarray(p["stiffness"], float)) - 1.0
+            if "tendon_angle" in p and params[1].name == "tendon_angle":
+                out = np.concatenate([out, np.atleast_1d(np.asarray(p["tendon_angle"], float))])
+            return PRIOR * out
 
         def residual(p: dict) -> np.ndarray:
             self.evaluations += 1
             Y = em.predict(p, settle=2).Y
             r = (Y - meas)[seen].reshape(-1)
-            return np.concatenate([r, PRIOR * (np.atleast_1d(np.asarray(p["stiffness"], float)) - 1.0)])
+            return np.concatenate([r, prior_rows(p)])
 
         def jacobian(p: dict) -> np.ndarray:
             self.evaluations += 1

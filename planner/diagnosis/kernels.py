@@ -76,7 +76,8 @@ class PccKernel:
         self._warm: dict = {}
 
     def role_sizes(self) -> dict[str, int]:
-        return {"stiffness_scale": self.m, "tendon_stiffness_scale": 1, "tendon_hardening": 1, "gravity": 3}
+        return {"stiffness_scale": self.m, "tendon_angle": self.n, "tendon_stiffness_scale": 1, "tendon_hardening": 1,
+                "gravity": 3}
 
     def tendon_stiffness(self, values: dict) -> np.ndarray:
         """Per-tendon stiffness (N/m) used, for stretch = T / k."""
@@ -90,7 +91,9 @@ class PccKernel:
         N, S = U.shape[0], len(self.stations)
         mp = self.model.m
         stiff = np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))[self.piece_of]
-        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n_solver),
+        angle = np.zeros(self.n_solver)
+        angle[:self.n] = np.broadcast_to(np.asarray(values.get("tendon_angle", 0.0), float), (self.n,))
+        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n_solver), "tendon_angle_offset": angle,
                   "pretension": np.zeros(mp) if self.actuation == "tension" else
                   np.broadcast_to(self.model.parameters()["pretension"].nominal, (mp,))}
         if self.n_solver > self.n:                                       # virtual tendons: idle
@@ -129,6 +132,8 @@ class PccKernel:
                 dR["stiffness_scale"][rows] = Dr[..., sl["bending_stiffness_scale"]] @ agg
                 dP["gravity"][rows] = Dp[..., sl["gravity"]]
                 dR["gravity"][rows] = Dr[..., sl["gravity"]]
+                dP["tendon_angle"][rows] = Dp[..., sl["tendon_angle_offset"]][..., :self.n]
+                dR["tendon_angle"][rows] = Dr[..., sl["tendon_angle_offset"]][..., :self.n]
                 if self.actuation == "displacement":
                     kd = self.k_desc
                     dP["tendon_stiffness_scale"][rows] = (Dp[..., sl["tendon_stiffness"]] @ kd)[..., None]

@@ -3,6 +3,8 @@ measurement frame, and their exact (kernel) / finite-difference (effect sequence
 respect to every fitted parameter.
 
 Parameters, in this order: ``stiffness`` (the backbone stiffness scale per section, always fitted),
+``tendon_angle`` (optional, ``fit_angles``: the routing angle correction of each tendon; off by
+default: on the OpenCR recordings it lowers the train error but raises the held-out one),
 ``reg_rotation`` (rotation vector about a closed-form Kabsch guess), ``reg_translation``,
 ``reg_marker_offset`` (each marker's offset along the backbone tangent), then ``<effect>.<param>``
 for each effect. A marker at arc length s with offset o is predicted as
@@ -39,7 +41,7 @@ class EffectModel:
     """Kernel + effects + registration on one block of whole trials (see the module doc)."""
 
     def __init__(self, kernel, effects: list[Effect], ctx: SampleContext, marker_s: list[float],
-                 marker_offsets: np.ndarray, R0: np.ndarray, key: str = "") -> None:
+                 marker_offsets: np.ndarray, R0: np.ndarray, key: str = "", fit_angles: bool = False) -> None:
         self.kernel = kernel
         self.effects = sorted(effects, key=lambda e: e.order)
         self.ctx = ctx
@@ -54,12 +56,16 @@ class EffectModel:
         self.state = ModelState.zeros(ctx.N, ctx.n)
         self._primed = False
         self.specs = {e.name: e.parameters(ctx) for e in self.effects}
+        self.fit_angles = bool(fit_angles) and "tendon_angle" in kernel.role_sizes()
 
     # -- parameters -------------------------------------------------------------------------
     def parameters(self, t0: np.ndarray, length: float) -> list[Parameter]:
         m = self.kernel.role_sizes()["stiffness_scale"]
-        out = [Parameter("stiffness", np.ones(m), 0.05, 20.0, m, "1"),
-               Parameter("reg_rotation", np.zeros(3), -0.6, 0.6, 3, "rad"),
+        out = [Parameter("stiffness", np.ones(m), 0.05, 20.0, m, "1")]
+        if self.fit_angles:
+            n = self.kernel.role_sizes()["tendon_angle"]
+            out.append(Parameter("tendon_angle", np.zeros(n), -0.5, 0.5, n, "rad"))
+        out += [Parameter("reg_rotation", np.zeros(3), -0.6, 0.6, 3, "rad"),
                Parameter("reg_translation", t0, t0 - length, t0 + length, 3, "m"),
                Parameter("reg_marker_offset", np.zeros(self.M), -0.1 * length, 0.1 * length, self.M, "m")]
         for e in self.effects:
@@ -80,6 +86,8 @@ class EffectModel:
 
     def _roles(self, x: dict) -> tuple[dict, dict]:
         values = {"stiffness_scale": np.asarray(x["stiffness"], dtype=float)}
+        if self.fit_angles and "tendon_angle" in x:
+            values["tendon_angle"] = np.asarray(x["tendon_angle"], dtype=float)
         derivs = {}
         gravity = None
         for e in self.effects:
@@ -164,6 +172,8 @@ class EffectModel:
             return np.einsum("ab,nmbk->nmak", Rr, db)
 
         cols.append(through_kernel(out.dP["stiffness_scale"], out.dR["stiffness_scale"]))
+        if self.fit_angles:
+            cols.append(through_kernel(out.dP["tendon_angle"], out.dR["tendon_angle"]))
         Jr = np.empty((N, M, 3, 3))
         w = np.asarray(x["reg_rotation"], float)
         for k in range(3):
