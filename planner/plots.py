@@ -60,3 +60,28 @@ def plot_trajectory(traj: Trajectory, path: str | Path) -> Path:
     out = atomic_savefig(fig, path, dpi=110)
     plt.close(fig)
     return out
+
+
+def plot_tip_paths_and_tensions(path: str | Path, times, tensions, names, paths: list[tuple],
+                                title: str = "tip path (base frame)", size=(11, 4.5)) -> Path:
+    """Two panels used by ``crp simulate`` and ``crp track``: tip paths in the base x-y plane
+    (``paths``: (tips (N, 3), matplotlib style, label) each; a style "o" marks one point) and the
+    tendon tensions over time."""
+    fig, (a, b) = plt.subplots(1, 2, figsize=size)
+    for tips, style, label in paths:
+        tips = np.atleast_2d(tips)
+        a.plot(tips[:, 0] * 1e3, tips[:, 1] * 1e3, style, label=label, **({"lw": 2} if style == "k--" else {}))
+    a.set_xlabel("x (mm)")
+    a.set_ylabel("y (mm)")
+    a.set_aspect("equal", adjustable="datalim")
+    a.set_title(title)
+    a.legend()
+    for i, name in enumerate(names):
+        b.plot(times, tensions[:, i], label=name)
+    b.set_xlabel("time (s)")
+    b.set_ylabel("tension (N)")
+    b.legend()
+    fig.tight_layout()
+    out = atomic_savefig(fig, path, dpi=100)
+    plt.close(fig)
+    return out

@@ -68,30 +68,10 @@ def read_tension_csv(path: str, names: list[str]) -> tuple[np.ndarray, np.ndarra
 
 
 def _plot(path: Path, times, tips, tensions, names) -> Path:
-    import matplotlib
+    from planner.plots import plot_tip_paths_and_tensions
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from planner.fileio import atomic_savefig
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
-    a.plot(tips[:, 0] * 1e3, tips[:, 1] * 1e3, "-")
-    a.plot(tips[0, 0] * 1e3, tips[0, 1] * 1e3, "go", label="start")
-    a.set_xlabel("x (mm)")
-    a.set_ylabel("y (mm)")
-    a.set_aspect("equal", adjustable="datalim")
-    a.set_title("tip path (base frame)")
-    a.legend()
-    for i, name in enumerate(names):
-        b.plot(times, tensions[:, i], label=name)
-    b.set_xlabel("time (s)")
-    b.set_ylabel("tension (N)")
-    b.legend()
-    fig.tight_layout()
-    out = atomic_savefig(fig, path, dpi=100)
-    plt.close(fig)
-    return out
+    return plot_tip_paths_and_tensions(path, times, tensions, names,
+                                       [(tips, "-", "tip"), (tips[:1], "go", "start")], size=(10, 4))
 
 
 def run(args) -> Output:

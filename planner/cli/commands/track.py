@@ -36,32 +36,12 @@ def register(sub, common) -> None:
 
 
 def _plot(path: Path, times, targets, tips, replay, tensions, names, title: str) -> Path:
-    import matplotlib
+    from planner.plots import plot_tip_paths_and_tensions
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from planner.fileio import atomic_savefig
-
-    fig, (a, b) = plt.subplots(1, 2, figsize=(11, 4.5))
-    a.plot(targets[:, 0] * 1e3, targets[:, 1] * 1e3, "k--", lw=2, label="demand")
-    a.plot(tips[:, 0] * 1e3, tips[:, 1] * 1e3, "-", label="planned (model)")
+    paths = [(targets, "k--", "demand"), (tips, "-", "planned (model)")]
     if replay is not None:
-        a.plot(replay[:, 0] * 1e3, replay[:, 1] * 1e3, ":", label="forward replay")
-    a.set_xlabel("x (mm)")
-    a.set_ylabel("y (mm)")
-    a.set_aspect("equal", adjustable="datalim")
-    a.legend()
-    a.set_title(title)
-    for i, name in enumerate(names):
-        b.plot(times, tensions[:, i], label=name)
-    b.set_xlabel("time (s)")
-    b.set_ylabel("tension (N)")
-    b.legend()
-    fig.tight_layout()
-    out = atomic_savefig(fig, path, dpi=100)
-    plt.close(fig)
-    return out
+        paths.append((replay, ":", "forward replay"))
+    return plot_tip_paths_and_tensions(path, times, tensions, names, paths, title=title)
 
 
 def run(args) -> Output:
