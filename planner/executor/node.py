@@ -16,7 +16,7 @@ from typing import Any
 
 from planner.executor.core import COMMANDS, Executor
 from planner.service import keys
-from planner.service.config import ZenohOptions, open_session
+from planner.service.config import ZenohOptions, close_quietly, open_session
 
 
 class ExecutorNode:
@@ -118,11 +118,5 @@ class ExecutorNode:
         except queue.Full:
             pass
         self.executor.close()
-        for entity in reversed(self._entities):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        if self.session is not None:
-            self.session.close()
-            self.session = None
+        close_quietly(self.session, reversed(self._entities))
+        self.session = None

@@ -139,3 +139,17 @@ def open_session(options: ZenohOptions):
         return zenoh.open(options.to_config())
     except zenoh.ZError as exc:
         raise RequestError(f"zenoh: cannot open a session ({options.describe()}): {exc}") from None
+
+
+def close_quietly(session, entities) -> None:
+    """Undeclare zenoh entities (queryables, subscribers, publishers, liveliness tokens) in the
+    given order, then close the session. Undeclaring on a session already torn down raises; at shutdown
+    that is not an error worth stopping for (a callback entity left declared would keep the
+    process alive, which is)."""
+    for entity in entities:
+        try:
+            entity.undeclare()
+        except Exception:
+            pass
+    if session is not None:
+        session.close()

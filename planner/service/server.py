@@ -28,7 +28,7 @@ from planner.errors import PlanningError, RequestError
 from planner.request import PlanRequest
 from planner.security import key_id, make_envelope
 from planner.service import keys
-from planner.service.config import ZenohOptions, open_session
+from planner.service.config import ZenohOptions, close_quietly, open_session
 from planner.service.pool import Job, WorkerPool
 
 REPLY_FORMAT = "crp-plan-reply/1"
@@ -213,12 +213,6 @@ class PlanService:
                 "pool": self.pool.stats(), "uptime_s": time.time() - self.started}
 
     def close(self) -> None:
-        for entity in self._queryables + self._tokens + list(self._publishers.values()):
-            try:
-                entity.undeclare()
-            except Exception:
-                pass
-        if self.session is not None:
-            self.session.close()
-            self.session = None
+        close_quietly(self.session, self._queryables + self._tokens + list(self._publishers.values()))
+        self.session = None
         self.pool.close()
