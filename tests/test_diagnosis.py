@@ -195,3 +195,32 @@ def test_tension_control_recorded_by_the_cosserat_model(tmp_path):
     assert 0.7 < d["effects"][0]["params"]["weight_scale"] < 2.5
     assert d["residual_rmse_m"] <= 1.5 * d["baseline"]["noise_floor_m"]
     assert "backlash" in d["not_applicable"] and "tendon_elasticity" in d["not_applicable"]
+
+
+@pytest.mark.slow
+def test_any_model_through_the_generic_kernel(tmp_path):
+    """--model cosserat: the Cosserat rod evaluated sample by sample with finite differences (slow,
+    ~1 min for 36 samples) on its own recording: the gravity it was given is found."""
+    from planner.datasets.format import Dataset, Marker, Meta, Trial, write_dataset
+    from robots.description import load_robot
+    from robots.models import get_model
+
+    robot = load_robot("seed001-tdcr")
+    rod = get_model("cosserat", robot, actuation="tension")
+    rng = np.random.default_rng(0)
+    U, Y, T, tr, trials = [], [], [], [], []
+    for k in range(6):
+        for a in (0.3, 0.7, 1.0, 1.0, 1.0, 0.5):
+            u = np.full(4, 0.2)
+            u[k % 4] += 2.0 * a
+            U.append(u)
+            Y.append(rod.forward(u).tip_position + rng.normal(0, 1e-4, 3))
+            T.append(0.5 * len(T))
+            tr.append(f"t{k}")
+        trials.append(Trial(f"t{k}", pattern="ramp"))
+    meta = Meta(robot="seed001-tdcr", actuation="tension", markers=(Marker("tip", robot.length),), trials=tuple(trials))
+    write_dataset(Dataset(meta, np.arange(len(U)), np.array(tr, dtype=object), np.array(T), np.array(U),
+                          {"tip": np.array(Y)}), tmp_path / "rec")
+    d = diagnose(tmp_path / "rec", model="cosserat").data
+    assert d["model"]["kernel"] == "cosserat"
+    assert [e["name"] for e in d["effects"]] == ["gravity"] and d["verdict"] == "explained"
