@@ -42,9 +42,39 @@ def _order(ds: Dataset) -> np.ndarray:
     return np.argsort(keys, kind="stable")
 
 
+MIN_TRIALS = 6
+
+
+def _chunk_trials(ds: Dataset) -> Dataset:
+    """Too few trials to split by whole trials (one long run): cut each run into contiguous
+    pieces, each then treated as a trial that starts from rest (a compromise the report states)."""
+    from dataclasses import replace
+
+    from planner.datasets.format import Trial
+
+    trials = ds.trial_ids()
+    per = int(np.ceil(MIN_TRIALS / max(1, len(trials))))
+    new = np.empty(len(ds), dtype=object)
+    meta_trials = []
+    for tid in trials:
+        rows = np.flatnonzero(ds.trial == tid)
+        info = ds.trial_info(tid)
+        for k, piece in enumerate(np.array_split(rows, per)):
+            if piece.size:
+                new[piece] = f"{tid}#{k + 1}"
+                meta_trials.append(Trial(f"{tid}#{k + 1}", split=info.split, pattern=info.pattern, label=info.label))
+    out = ds.subset(np.arange(len(ds)))
+    out.trial = new
+    out.meta = replace(ds.meta, trials=tuple(meta_trials))
+    return out
+
+
 def prepare(ds: Dataset, robot, actuation: str) -> Prepared:
     order = _order(ds)
     ds = ds.subset(order)
+    chunked = len(ds.trial_ids()) < 3 and len(ds) >= 30
+    if chunked:
+        ds = _chunk_trials(ds)
     trials = ds.trial_ids()
     rank = {tid: k for k, tid in enumerate(trials)}
     trial_index = np.array([rank[str(t)] for t in ds.trial])
@@ -96,6 +126,7 @@ def prepare(ds: Dataset, robot, actuation: str) -> Prepared:
     prep = Prepared(ds, ctx, trial_index, trials, direction, moving, dominant, magnitude, hold_runs,
                     mount=None if ds.mount is None else np.asarray(ds.mount, dtype=object))
     prep.features = protocol_features(prep)
+    prep.features["trials_cut_into_pieces"] = bool(chunked)
     return prep
 
 

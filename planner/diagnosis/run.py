@@ -65,6 +65,9 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
     kernel = make_kernel(robot_obj, actuation, stations, model)
     check_dataset(ds, robot_obj, kernel)
     warnings = []
+    if prep.features.get("trials_cut_into_pieces"):
+        warnings.append(f"the dataset has fewer than 3 trials: each run was cut into contiguous pieces treated as "
+                        f"trials ({len(prep.trials)} pieces), each assumed to start from rest")
     if ds.loads is not None and np.any(np.abs(ds.loads[:, :3]) > 0):
         warnings.append(f"the dataset's external loads (load_fx/fy/fz) are not modelled by '{kernel.name}': their "
                         "effect shows as part of the gap")
