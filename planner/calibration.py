@@ -213,7 +213,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
               f_scale: float | None = None,
               max_nfev: int = 200, starts: int = 1, model_options: dict | None = None, prior: float = 1e-3,
               marker_offset: str = "tangent", progress: Callable[[int, str], Any] | None = None,
-              model=None) -> Calibration:
+              model=None, tol: float = 1e-10, initial: dict | None = None,
+              initial_registration: tuple | None = None) -> Calibration:
     """Fit ``model_name`` for ``robot`` on the ``train_split`` trials of ``ds``; evaluate every split.
 
     ``fit_names``: model parameters to fit (default: the model's calibration defaults);
@@ -224,7 +225,10 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     ``prior``: weight (m per natural unit of a parameter) of a weak pull of the model parameters
     towards their nominal values; it only decides directions the data cannot see at all (e.g. the
     overall stiffness level when no force is measured), and is left out of the identifiability
-    analysis. ``marker_offset``: ``tangent`` fits each marker's offset along the backbone tangent, ``full``
+    analysis. ``initial``: start values of fitted model parameters (default nominal);
+    ``initial_registration``: (R, t[, marker offsets]) to start from instead of the closed-form
+    Kabsch guess (e.g. another model's calibration).
+    ``marker_offset``: ``tangent`` fits each marker's offset along the backbone tangent, ``full``
     its whole 3-D offset in the body frame, ``none`` keeps the dataset's offsets."""
     if marker_offset not in ("tangent", "full", "none"):
         raise RequestError(f"marker_offset: got {marker_offset!r}, expected tangent, full or none")
@@ -252,6 +256,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     base_params = {n: np.asarray(specs[n].nominal, dtype=float) for n in specs}
     for n, v in (fixed or {}).items():
         base_params[n] = np.broadcast_to(np.asarray(v, dtype=float), (specs[n].size,)).copy()
+    start = {n: np.broadcast_to(np.asarray(v, dtype=float), (specs[n].size,)).copy() for n, v in (initial or {}).items()
+             if n in specs}
 
     def full(p: dict) -> dict:
         out = dict(base_params)
@@ -261,12 +267,13 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     predictor = MarkerPredictor(model, [m.s for m in markers], train.act)
     offsets0 = np.array([m.offset for m in markers])           # (M, 3)
     # closed-form registration at the nominal model: Kabsch between predicted and measured markers
-    P0, R0b, _, _ = predictor(full({}))
+    P0, R0b, _, _ = predictor(full(start))
     body0 = P0 + np.einsum("nmab,mb->nma", R0b, offsets0)
-    R0, t0 = kabsch(body0[seen], meas[seen])
+    R0, t0 = kabsch(body0[seen], meas[seen]) if initial_registration is None else \
+        (np.asarray(initial_registration[0], float), np.asarray(initial_registration[1], float))
     length = float(getattr(robot, "length", 1.0))
     f_scale = 0.015 * length if f_scale is None else float(f_scale)
-    parameters = [Parameter(n, np.asarray(specs[n].nominal, float) if n not in (fixed or {}) else base_params[n],
+    parameters = [Parameter(n, start[n] if n in start else np.asarray(specs[n].nominal, float),
                             specs[n].lower, specs[n].upper, specs[n].size, specs[n].unit) for n in names]
     parameters += [Parameter("reg_rotation", np.zeros(3), -0.6, 0.6, 3, "rad"),
                    Parameter("reg_translation", t0, t0 - length, t0 + length, 3, "m"),
@@ -275,12 +282,15 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     axes = {"tangent": [2], "full": [0, 1, 2], "none": []}[marker_offset]
     if axes:
         lo = np.tile([-0.1 * length if a < 2 else -0.5 * length for a in axes], n_mark)
-        parameters.append(Parameter("reg_marker_offset", np.zeros(n_mark * len(axes)), lo, -lo,
+        d0 = np.zeros((n_mark, 3))
+        if initial_registration is not None and len(initial_registration) > 2:
+            for j, m in enumerate(markers):
+                d0[j] = np.asarray(initial_registration[2].get(m.name, (0.0, 0.0, 0.0)), dtype=float)
+        parameters.append(Parameter("reg_marker_offset", np.clip(d0[:, axes].reshape(-1), lo, -lo), lo, -lo,
                                     n_mark * len(axes), "m"))
     flat_model = _flat_param_names(specs, list(specs))        # order of the model's packed vector
     cols_model = {key: i for i, key in enumerate(flat_model)}
     fit_cols = [cols_model[key] for key in _flat_param_names(specs, names)]
-    ez = np.array([0.0, 0.0, 1.0])
 
     def unpack(p: dict):
         Rr = rotvec_to_matrix(p["reg_rotation"]) @ R0
@@ -356,7 +366,7 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     use_jac = predictor.fast and getattr(model, "marker_frames", None) is not None
     t_fit = time.perf_counter()
     result = fit(residual, parameters, jacobian=jacobian if use_jac else None, loss=loss, f_scale=f_scale,
-                 max_nfev=max_nfev, starts=starts, callback=callback, xtol=1e-10, ftol=1e-10)
+                 max_nfev=max_nfev, starts=starts, callback=callback, xtol=tol, ftol=tol)
     t_fit = time.perf_counter() - t_fit
     n_steps[0] = result.nfev
     p = result.params

@@ -147,7 +147,7 @@ class PccStaticsModel(Model):
                             "gravity")
 
     def __init__(self, robot, slack_width: float = 2e-5, points_per_section: int = 20, max_iterations: int = 60,
-                 tol: float = 1e-12, jit: bool = True, axial: bool = True) -> None:
+                 tol: float = 1e-12, jit: bool = True, axial: bool = True, subdivisions: int = 1) -> None:
         super().__init__(robot)
         if robot.n_tendons == 0:
             raise ModelInputError(f"model 'pcc-statics' needs tendons; robot '{robot.name}' has none")
@@ -163,6 +163,18 @@ class PccStaticsModel(Model):
         self.bounds = robot.section_bounds()
         self.lengths = np.array([b - a for a, b in self.bounds])
         self.m = len(self.bounds)
+        if int(subdivisions) < 1:
+            raise ModelInputError(f"subdivisions must be >= 1, got {subdivisions}")
+        self.subdivisions = int(subdivisions)
+        # elements: each section split into `subdivisions` arcs of its own curvature (the tendon
+        # moment is constant along a section, so they differ only under gravity)
+        self.el_bounds, self.el_section = [], []
+        for k, (a, b) in enumerate(self.bounds):
+            for j in range(self.subdivisions):
+                self.el_bounds.append((a + (b - a) * j / self.subdivisions, a + (b - a) * (j + 1) / self.subdivisions))
+                self.el_section.append(k)
+        self.el_lengths = np.array([b - a for a, b in self.el_bounds])
+        self.ne = len(self.el_bounds)
         self.n = robot.n_tendons
         self.section_of = np.array([robot.tendon_section(i) for i in range(self.n)], dtype=int)
         self._specs = self._make_specs()
@@ -248,7 +260,7 @@ class PccStaticsModel(Model):
         weights = np.array([5.0, 8.0, 5.0]) / 18.0
         s_pts, m_pts = [], []
         mpl = self.robot.backbone.mass_per_length
-        for k, (a, b) in enumerate(self.bounds):
+        for k, (a, b) in enumerate(self.el_bounds):
             disks = sum(d.mass for d in self.robot.disks if (a < d.s <= b) or (k == 0 and d.s == a))
             total = disks + mpl * (b - a)
             if total <= 0:
@@ -259,11 +271,12 @@ class PccStaticsModel(Model):
         return np.array(s_pts), np.array(m_pts)
 
     def _section_frac(self, s: float) -> tuple[int, float]:
+        """(element index, fraction along it) of material arc length s."""
         s = float(np.clip(s, 0.0, self.robot.length))
-        for k, (a, b) in enumerate(self.bounds):
+        for k, (a, b) in enumerate(self.el_bounds):
             if s <= b + 1e-12:
                 return k, (s - a) / (b - a)
-        return self.m - 1, 1.0
+        return self.ne - 1, 1.0
 
     def _kinematics(self, B, stations: list[float]):
         """Symbolic positions and rotations at arc lengths ``stations`` from bend vectors B (2m)."""
@@ -271,7 +284,7 @@ class PccStaticsModel(Model):
         out_p, out_R = [None] * len(stations), [None] * len(stations)
         p0, R0 = ca.DM.zeros(3), ca.DM.eye(3)
         frames = []
-        for k in range(self.m):
+        for k in range(self.ne):
             frames.append((p0, R0))
             p, R = _arc_local(*self._section_vars(B, k), 1.0)
             p0, R0 = p0 + R0 @ p, R0 @ R
@@ -283,21 +296,21 @@ class PccStaticsModel(Model):
         return out_p, out_R
 
     def _section_vars(self, B, k: int):
-        """(bx, by, current length) of section k from the state vector."""
+        """(bx, by, current length) of element k from the state vector."""
         bx, by = B[self.dof * k], B[self.dof * k + 1]
-        length = self.lengths[k] * (1 - B[self.dof * k + 2]) if self.axial else self.lengths[k]
+        length = self.el_lengths[k] * (1 - B[self.dof * k + 2]) if self.axial else self.el_lengths[k]
         return bx, by, length
 
     def arcs(self, state) -> list[Arc]:
-        """Circular arcs of a solved state (bend vector and compressed length per section)."""
+        """Circular arcs of a solved state (bend vector and compressed length per element)."""
         b = np.asarray(state, dtype=float)
         d = self.dof
-        return [Arc(b[d * k], b[d * k + 1], self.lengths[k] * (1 - b[d * k + 2]) if self.axial else self.lengths[k])
-                for k in range(self.m)]
+        return [Arc(b[d * k], b[d * k + 1], self.el_lengths[k] * (1 - b[d * k + 2]) if self.axial else self.el_lengths[k])
+                for k in range(self.ne)]
 
     def _build(self) -> None:
         m, n = self.m, self.n
-        B = ca.SX.sym("b", self.dof * m)
+        B = ca.SX.sym("b", self.dof * self.ne)
         q = ca.SX.sym("q", n)
         th = ca.SX.sym("theta", self.n_params)
         sl = self._slices
@@ -313,28 +326,32 @@ class PccStaticsModel(Model):
         g = th[sl["gravity"]]
         EI = self.robot.backbone.bending_stiffness
         energy = 0
-        for k in range(m):
+        for k in range(self.ne):
+            sec = self.el_section[k]
             bx, by = B[self.dof * k], B[self.dof * k + 1]
-            energy += 0.5 * EI * scale[k] / self.lengths[k] * (bx ** 2 + by ** 2)
+            energy += 0.5 * EI * scale[sec] / self.el_lengths[k] * (bx ** 2 + by ** 2)
             if self.axial:
-                energy += 0.5 * EA * axial[k] * self.lengths[k] * B[self.dof * k + 2] ** 2
+                energy += 0.5 * EA * axial[sec] * self.el_lengths[k] * B[self.dof * k + 2] ** 2
         eps = self.eps
         tensions = []
         for i, t in enumerate(self.robot.tendons):
             e = int(self.section_of[i])
             k_i = kt[e]
             short = 0
-            for k in range(e + 1):
-                s0, s1 = self.bounds[k]
+            for k in range(self.ne):
+                sec = self.el_section[k]
+                if sec > e:
+                    continue
+                s0, s1 = self.el_bounds[k]
                 a0 = t.angle + dang[i] + t.twist * s0
                 if abs(t.twist) < 1e-12:
                     c, s = ca.cos(a0), ca.sin(a0)
                 else:
                     span = t.twist * (s1 - s0)
                     c, s = (ca.sin(a0 + span) - ca.sin(a0)) / span, (ca.cos(a0) - ca.cos(a0 + span)) / span
-                short += rho[k] * t.offset * (c * B[self.dof * k] + s * B[self.dof * k + 1])
+                short += rho[sec] * t.offset * (c * B[self.dof * k] + s * B[self.dof * k + 1])
                 if self.axial:
-                    short += self.lengths[k] * B[self.dof * k + 2]
+                    short += self.el_lengths[k] * B[self.dof * k + 2]
             x = q[i] + z[i] + pre[e] / k_i - short
             root = ca.sqrt(x * x + eps * eps)
             c_i = hard[e]
@@ -372,7 +389,7 @@ class PccStaticsModel(Model):
 
     def _kin_function(self, stations: tuple[float, ...]) -> ca.Function:
         if stations not in self._kin_cache:
-            B = ca.SX.sym("b", self.dof * self.m)
+            B = ca.SX.sym("b", self.dof * self.ne)
             ps, Rs = self._kinematics(B, list(stations))
             P = ca.horzcat(*ps)                     # 3 x S
             Rm = ca.horzcat(*[ca.reshape(R, 9, 1) for R in Rs])   # 9 x S (column-major)
@@ -402,7 +419,7 @@ class PccStaticsModel(Model):
         if not np.all(np.isfinite(U)):
             raise ModelInputError(f"{self.robot.name}: displacements must be finite")
         theta = self.pack(params) if theta is None else np.asarray(theta, dtype=float)
-        N, M2 = U.shape[0], self.dof * self.m
+        N, M2 = U.shape[0], self.dof * self.ne
         Bm = np.zeros((N, M2)) if warm is None else np.array(warm, dtype=float).reshape(N, M2)
         converged = np.zeros(N, dtype=bool)
         active = np.arange(N)
@@ -472,7 +489,7 @@ class PccStaticsModel(Model):
         shape = backbone_from_arcs(arcs, pps)
         # material arc length (of the undeformed backbone), so markers at s stay attached when the
         # sections compress
-        shape.s = np.concatenate([[0.0]] + [a + (b_ - a) * np.arange(1, pps + 1) / pps for a, b_ in self.bounds])
+        shape.s = np.concatenate([[0.0]] + [a + (b_ - a) * np.arange(1, pps + 1) / pps for a, b_ in self.el_bounds])
         shape.info = {"state": b.tolist(), "arcs": [(a.theta, a.phi, a.length) for a in arcs],
                       "tensions": res.tension[0].tolist(), "converged": bool(res.converged[0]),
                       "iterations": res.iterations}
@@ -486,7 +503,7 @@ class PccStaticsModel(Model):
         (order of :meth:`parameters`) when ``jacobian``; ``warm`` / the returned state are bend
         vectors to start the next solve from."""
         U = np.atleast_2d(np.asarray(U, dtype=float))
-        if warm is not None and np.shape(warm) != (U.shape[0], self.dof * self.m):
+        if warm is not None and np.shape(warm) != (U.shape[0], self.dof * self.ne):
             warm = None
         res = self.solve_batch(U, params, warm=warm, stations=tuple(stations), sensitivities=jacobian)
         return res.positions, res.rotations, res.d_positions, res.d_rotations, res.bend

@@ -31,11 +31,13 @@ class ShootingModel:
     """Displacement-controlled tendon statics by shooting (no gravity, inextensible backbone):
     tensions -> moment per section -> backbone and tendon lengths by ODE integration -> residual."""
 
-    def __init__(self, robot, params: dict):
+    def __init__(self, robot, params: dict | None = None, theta: np.ndarray | None = None, layout=None):
         from robots.models.pcc_statics import PccStaticsModel
 
-        ref = PccStaticsModel(robot, axial=False, jit=False)
-        th = ref.pack(params)
+        ref = layout or PccStaticsModel(robot, axial=False, jit=False)
+        self.layout = ref
+        th = ref.pack(params) if theta is None else np.asarray(theta, dtype=float)
+        self.theta = th
         sl = ref.param_slices()
         self.robot = robot
         self.bounds = robot.section_bounds()
@@ -139,8 +141,25 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         diffs.append(float(np.linalg.norm(p - res_b.positions[j, 0])))
     step("shooting baseline")
     # 5. per-sample cost of one residual + Jacobian of the fit: ours (exact sensitivities) vs the
-    #    baseline (a finite-difference least_squares needs one shooting solve per parameter + 1)
+    #    baseline (a finite-difference least_squares needs one shooting solve per parameter + 1; the
+    #    perturbed solves start from the unperturbed tensions, as a careful implementation would)
     n_params = sum(np.size(v) for k, v in cal_b.params.items() if k in same) + 7
+    fit_cols = [j for k in same for j in range(*shoot.layout.param_slices()[k].indices(shoot.layout.n_params))]
+    jac_base = []
+    for i in picks[:3]:
+        t0 = time.perf_counter()
+        _, _, T_base = shoot.solve(train.act[i])
+        cold = time.perf_counter() - t0
+        warm = []
+        for j in rng.choice(fit_cols, size=3, replace=False):
+            th = shoot.theta.copy()
+            th[j] += 1e-6 * max(1.0, abs(th[j]))
+            perturbed = ShootingModel(robot, theta=th, layout=shoot.layout)
+            t0 = time.perf_counter()
+            perturbed.solve(train.act[i], T0=T_base)
+            warm.append(time.perf_counter() - t0)
+        # the 7 registration columns need no model solve
+        jac_base.append(cold + (n_params - 7) * float(np.median(warm)))
     from planner.calibration import MarkerPredictor
 
     pred = MarkerPredictor(model_b, [robot.length], train.act)
@@ -150,7 +169,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         pred(cal_b.params, jacobian=True)
 
     jac_ours = time_calls(ours_jac, 3) / len(train)
-    jac_base = np.asarray(shoot_times) * (n_params + 1)
+    jac_base = np.asarray(jac_base)
     evaluations = (cal_b.fit.nfev if cal_b.fit else 20)
     extrapolated = float(np.median(jac_base)) * len(train) * evaluations
     step("jacobians")
@@ -161,7 +180,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         figure("prediction, one sample through forward()", single, "ms"),
         figure("baseline: shooting solve per sample (solve_ivp + least_squares on 9 tensions)", shoot_times, "ms"),
         figure("residual + Jacobian per sample: ours (implicit sensitivities)", jac_ours, "ms"),
-        figure("residual + Jacobian per sample: baseline (finite differences over shooting)", jac_base, "ms"),
+        figure("residual + Jacobian per sample: baseline (finite differences over warm-started shooting)", jac_base, "ms"),
         figure(f"baseline full calibration (extrapolated: measured per-sample Jacobian x 1620 samples x "
                f"{evaluations} evaluations)", [extrapolated], "s"),
     ]

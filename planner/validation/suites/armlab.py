@@ -16,6 +16,31 @@ SUITE = "armlab"
 SUMMARY = "ARM-Lab 3-cable grid: calibrate on train sweep lines, tip error on held-out interleaved blocks"
 
 
+TRAIN_STRIDE = 3
+
+
+def _thin_train(ds, stride: int):
+    import numpy as np
+
+    keep = ~ds.split_mask("train")
+    for tid in ds.trial_ids():
+        rows = np.flatnonzero(ds.trial == tid)
+        if ds.trial_info(tid).split == "train":
+            keep[rows[::stride]] = True
+    return keep
+
+
+UNKNOWN_GEOMETRY = ("axial_stiffness_scale", "routing_radius_scale", "axial_scale", "tendon_offset_scale")
+
+
+def _fit_names(robot, model_name: str) -> list[str]:
+    from planner.calibration import default_fit_names, model_for
+
+    m = model_for(robot, model_name)
+    names = default_fit_names(m)
+    return names + [n for n in UNKNOWN_GEOMETRY if n in m.parameters() and n not in names]
+
+
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
     if not (shared_path("data", "armlab-3cable") / "Dataset.txt").is_file():
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'armlab-3cable')}")
@@ -29,8 +54,13 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
     if quick:   # every fourth line, same split rule
         keep = set(ds.trial_ids()[::4])
         ds = ds.subset([str(t) in keep for t in ds.trial])
+    # fit on every third sample of each train line (the grid steps 0.1 mm of cable: neighbours carry
+    # the same information); every held-out sample is evaluated
+    ds = ds.subset(_thin_train(ds, TRAIN_STRIDE))
     robot = load_robot(ds.resolve_robot())
-    cal = calibrate(ds, robot, model, max_nfev=15 if quick else 200)
+    # nothing about this robot is published: its axial stiffness and routing radius are fitted too
+    fitted = _fit_names(robot, model)
+    cal = calibrate(ds, robot, model, fit_names=fitted, max_nfev=15 if quick else 200)
     test, train = cal.errors["test"], cal.errors["train"]
     detail = {"rms_mm": test["rms_mm"], "p95_mm": test["p95_mm"], "max_mm": test["max_mm"], "n": test["n"],
               "mean_pct_of_assumed_length": test["mean_pct"],
@@ -41,6 +71,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
     if bar:
         bar.update(1)
         bar.close()
-    return suite_result(SUITE, cases, model=model, fit_s=cal.timing["fit_s"],
+    return suite_result(SUITE, cases, model=model, fit_s=cal.timing["fit_s"], fitted=fitted,
+                        split="held out: sweep lines whose outer value // 10 is 1, 4 or 7 (30 % of the grid); "
+                              f"fit on every {TRAIN_STRIDE}rd sample of the other lines",
                         gauges=cal.identifiability.get("gauges", []),
                         params={k: (v.tolist() if hasattr(v, "tolist") else v) for k, v in cal.params.items()})
