@@ -228,6 +228,7 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     analysis. ``initial``: start values of fitted model parameters (default nominal);
     ``initial_registration``: (R, t[, marker offsets]) to start from instead of the closed-form
     Kabsch guess (e.g. another model's calibration).
+    ``progress(step, note)`` is called on every residual evaluation (at most ``max_nfev`` per start).
     ``marker_offset``: ``tangent`` fits each marker's offset along the backbone tangent, ``full``
     its whole 3-D offset in the body frame, ``none`` keeps the dataset's offsets."""
     if marker_offset not in ("tangent", "full", "none"):
@@ -323,6 +324,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     def residual(p: dict) -> np.ndarray:
         y = predict_train(p, False)[0]
         r = (y - meas)[seen]
+        if progress:
+            progress(1, f"rms {math.sqrt(np.mean(np.sum(r * r, axis=-1))) * 1e3:.2f} mm")
         return np.concatenate([r.reshape(-1), prior * (model_vector(p) - x_nom) / unit_m])
 
     def jacobian(p: dict) -> np.ndarray:
@@ -359,14 +362,11 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
 
     n_steps = [0]
 
-    def callback(k: int, cost: float) -> None:
-        if progress:
-            progress(1, f"start {k + 1}: rms {math.sqrt(2 * cost / max(1, seen.sum())) * 1e3:.2f} mm")
 
     use_jac = predictor.fast and getattr(model, "marker_frames", None) is not None
     t_fit = time.perf_counter()
     result = fit(residual, parameters, jacobian=jacobian if use_jac else None, loss=loss, f_scale=f_scale,
-                 max_nfev=max_nfev, starts=starts, callback=callback, xtol=tol, ftol=tol)
+                 max_nfev=max_nfev, starts=starts, xtol=tol, ftol=tol)
     t_fit = time.perf_counter() - t_fit
     n_steps[0] = result.nfev
     p = result.params

@@ -41,7 +41,7 @@ def run(args) -> Output:
     if args.max_nfev < 1:
         raise RequestError(f"--max-nfev: got {args.max_nfev}, expected >= 1")
     warnings = check_against_robot(ds, robot)
-    bar = Progress(1, "calibrate")
+    bar = Progress(args.max_nfev, "calibrate (least-squares evaluations)")
     try:
         cal = calibrate(ds, robot, args.model, fit_names=fit_names, loss=args.loss, f_scale=args.f_scale,
                         max_nfev=args.max_nfev, marker_offset=args.marker_offset,

@@ -49,7 +49,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
     from robots.description import load_robot
 
     model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")
-    bar = progress_factory(1, "armlab") if progress_factory else None
+    nfev = 15 if quick else 200
+    bar = progress_factory(nfev, "armlab (least-squares evaluations)") if progress_factory else None
     ds = read_dataset(converted("armlab"))
     if quick:   # every fourth line, same split rule
         keep = set(ds.trial_ids()[::4])
@@ -60,7 +61,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
     robot = load_robot(ds.resolve_robot())
     # nothing about this robot is published: its axial stiffness and routing radius are fitted too
     fitted = _fit_names(robot, model)
-    cal = calibrate(ds, robot, model, fit_names=fitted, max_nfev=15 if quick else 200)
+    cal = calibrate(ds, robot, model, fit_names=fitted, max_nfev=nfev,
+                    progress=(lambda k, note: bar.update(k, note)) if bar else None)
     test, train = cal.errors["test"], cal.errors["train"]
     detail = {"rms_mm": test["rms_mm"], "p95_mm": test["p95_mm"], "max_mm": test["max_mm"], "n": test["n"],
               "mean_pct_of_assumed_length": test["mean_pct"],
@@ -69,7 +71,7 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
              case("held-out / train mean tip error", test["mean_mm"] / train["mean_mm"], "1", 1.25, "lower",
                   train_mean_mm=train["mean_mm"])]
     if bar:
-        bar.update(1)
+        bar.update(nfev)
         bar.close()
     return suite_result(SUITE, cases, model=model, fit_s=cal.timing["fit_s"], fitted=fitted,
                         split="held out: sweep lines whose outer value // 10 is 1, 4 or 7 (30 % of the grid); "

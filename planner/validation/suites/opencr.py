@@ -33,12 +33,15 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
 
     model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")
     versions = ["v4"] if quick else ["v4", "v6"]
-    bar = progress_factory(len(versions), "opencr") if progress_factory else None
+    nfev = 12 if quick else 200
+    bar = progress_factory(len(versions) * nfev, "opencr (least-squares evaluations)") if progress_factory else None
     cases, extra = [], {"model": model, "fits": {}}
     for v in versions:
         ds = read_dataset(converted(f"opencr-{v}"))
         robot = load_robot(ds.resolve_robot())
-        cal = calibrate(ds, robot, model, max_nfev=12 if quick else 200)
+        start = bar.count if bar else 0
+        cal = calibrate(ds, robot, model, max_nfev=nfev, progress=(lambda k, note: bar.update(k, f"{v} {note}"))
+                        if bar else None)
         val, train = cal.errors["val"], cal.errors["train"]
         d = _details(val)
         if v == "v4":
@@ -52,8 +55,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
         extra["fits"][v] = {"train_mean_mm": train["mean_mm"], "val_mean_mm": val["mean_mm"],
                             "fit_s": cal.timing["fit_s"], "evaluations": cal.fit.nfev if cal.fit else None,
                             "gauges": cal.identifiability.get("gauges", [])}
-        if bar:
-            bar.update(1, v)
+        if bar:   # the fit may stop early: move to this version's end
+            bar.update(max(0, start + nfev - bar.count), v)
     if bar:
         bar.close()
     return suite_result(SUITE, cases, **extra)
