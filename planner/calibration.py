@@ -430,6 +430,19 @@ def identifiability(result: FitResult, parameters: list[Parameter], rel_std: flo
             "condition": float(S[keep].max() / S[keep].min()) if keep.any() else float("inf")}
 
 
+def thin_train(ds: Dataset, stride: int, split: str = "train") -> np.ndarray:
+    """Mask keeping every ``stride``-th sample of each ``split`` trial and every other sample (for
+    slow models, or dense grids whose neighbours carry the same information)."""
+    if stride < 1:
+        raise RequestError(f"train stride must be >= 1, got {stride}")
+    keep = ~ds.split_mask(split)
+    for tid in ds.trial_ids():
+        if ds.trial_info(tid).split == split:
+            rows = np.flatnonzero(ds.trial == tid)
+            keep[rows[::stride]] = True
+    return keep
+
+
 def evaluate(cal: Calibration, ds: Dataset) -> dict:
     """Error tables per split (train, val, test present in the dataset): overall, per motion
     pattern and per marker."""

@@ -163,3 +163,14 @@ def test_cli_calibrate(setup, tmp_path):
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2 and "no parameter 'nope'" in json.loads(proc.stdout)["error"]["message"]
     read_dataset(tmp_path / "data")
+
+
+def test_thin_train_keeps_all_held_out(setup):
+    from planner.calibration import thin_train
+
+    *_, ds, _ = setup
+    keep = thin_train(ds, 3)
+    assert keep[ds.split_mask("val")].all()
+    assert keep[ds.split_mask("train")].sum() == sum(len(range(0, 16, 3)) for _ in range(9))
+    with pytest.raises(Exception, match="stride must be >= 1"):
+        thin_train(ds, 0)

@@ -24,6 +24,9 @@ def register(sub, common) -> None:
     p.add_argument("--marker-offset", default="tangent", choices=("tangent", "full", "none"),
                    help="fit each marker's offset along the tangent (default), in 3-D, or not at all")
     p.add_argument("--max-nfev", type=int, default=200, help="least-squares evaluation budget")
+    p.add_argument("--train-stride", type=int, default=1,
+                   help="fit on every N-th sample of each train trial (slow models, dense grids); held-out "
+                        "trials are always evaluated in full")
     p.add_argument("--plot", help="PNG of predicted vs measured tip paths on the held-out trials "
                                   "(default: beside --out)")
     p.set_defaults(func=run)
@@ -41,6 +44,11 @@ def run(args) -> Output:
     if args.max_nfev < 1:
         raise RequestError(f"--max-nfev: got {args.max_nfev}, expected >= 1")
     warnings = check_against_robot(ds, robot)
+    full = ds
+    if args.train_stride != 1:
+        from planner.calibration import thin_train
+
+        ds = ds.subset(thin_train(ds, args.train_stride))
     bar = Progress(args.max_nfev, "calibrate (least-squares evaluations)")
     try:
         cal = calibrate(ds, robot, args.model, fit_names=fit_names, loss=args.loss, f_scale=args.f_scale,
@@ -55,7 +63,7 @@ def run(args) -> Output:
         files.update(write_calibrated(cal, args.out))
     plot = args.plot or (str(Path(args.out).with_suffix(".png")) if args.out else None)
     if plot:
-        files["plot"] = str(plot_paths(cal, ds, plot))
+        files["plot"] = str(plot_paths(cal, full, plot))
     data["files"] = files
     data["train"] = cal.errors.get("train", {})
     data["heldout"] = {k: v for k, v in cal.errors.items() if k != "train"}

@@ -19,17 +19,6 @@ SUMMARY = "ARM-Lab 3-cable grid: calibrate on train sweep lines, tip error on he
 TRAIN_STRIDE = 3
 
 
-def _thin_train(ds, stride: int):
-    import numpy as np
-
-    keep = ~ds.split_mask("train")
-    for tid in ds.trial_ids():
-        rows = np.flatnonzero(ds.trial == tid)
-        if ds.trial_info(tid).split == "train":
-            keep[rows[::stride]] = True
-    return keep
-
-
 UNKNOWN_GEOMETRY = ("axial_stiffness_scale", "routing_radius_scale", "axial_scale", "tendon_offset_scale")
 
 
@@ -44,7 +33,7 @@ def _fit_names(robot, model_name: str) -> list[str]:
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
     if not (shared_path("data", "armlab-3cable") / "Dataset.txt").is_file():
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'armlab-3cable')}")
-    from planner.calibration import calibrate
+    from planner.calibration import calibrate, thin_train
     from planner.datasets import converted, read_dataset
     from robots.description import load_robot
 
@@ -57,7 +46,7 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
         ds = ds.subset([str(t) in keep for t in ds.trial])
     # fit on every third sample of each train line (the grid steps 0.1 mm of cable: neighbours carry
     # the same information); every held-out sample is evaluated
-    ds = ds.subset(_thin_train(ds, TRAIN_STRIDE))
+    ds = ds.subset(thin_train(ds, TRAIN_STRIDE))
     robot = load_robot(ds.resolve_robot())
     # nothing about this robot is published: its axial stiffness and routing radius are fitted too
     fitted = _fit_names(robot, model)
