@@ -59,14 +59,15 @@ def read_grid(path: Path) -> np.ndarray:
 
 def sweep_lines(a: np.ndarray) -> list[tuple[int, int]]:
     """[start, stop) row ranges of the sweep lines: a line continues while exactly one cable steps
-    by +1 and it is the same cable as on the previous step."""
+    forward by one grid step (or two: each ``a2`` sweep of the ``a1 > 0`` part skips the single value
+    ``a2 = 2 a1 + 1``) and it is the same cable as on the previous step."""
     lines = []
     start = 0
     prev_axis = None
     for r in range(1, len(a) + 1):
         if r < len(a):
             d = a[r] - a[r - 1]
-            single = np.count_nonzero(d) == 1 and abs(d[np.flatnonzero(d)[0]]) == 1
+            single = np.count_nonzero(d) == 1 and d[np.flatnonzero(d)[0]] in (1, 2)
             axis = int(np.flatnonzero(d)[0]) if single else None
             if single and (prev_axis is None or axis == prev_axis):
                 prev_axis = axis
