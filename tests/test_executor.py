@@ -175,6 +175,21 @@ def test_adapter_fault_mid_trajectory_stops_safely(tmp_path, circle):
     ex.close()
 
 
+def test_a_stalled_control_loop_stops_in_a_safe_hold(tmp_path, circle):
+    sim = SimulatedAdapter(ROBOT, "cc")
+    ex = make(tmp_path, sim, max_late_s=0.05)
+    assert load(ex, make_envelope(circle.to_dict(), KEY))["accepted"]
+    assert run_command(ex, "start")["ok"]
+    ex.run_offline(lambda e: e.k > 300, 1000)
+    before = ex.setpoint.copy()
+    ex.tick(late=0.049)                                   # late, but within the guard
+    assert ex.mode != "fault"
+    ex.tick(late=0.2)                                     # a 200 ms stall while moving
+    assert ex.mode == "fault" and ex.fault["kind"] == "stale" and "stalled 200.0 ms" in ex.fault["message"]
+    assert np.allclose(sim.stopped_at, ex.setpoint) and np.max(np.abs(ex.setpoint - before)) < 1e-3
+    ex.close()
+
+
 class TensionLoopback(Adapter):
     """A tension-controlled drive that reaches its setpoint exactly (tests the tension rules)."""
 

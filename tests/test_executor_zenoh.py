@@ -34,6 +34,8 @@ class Rig:
     """One executor process listening on loopback and a client session connected to it."""
 
     def __init__(self, tmp_path, executor_id="ex1", adapter="sim", extra=None):
+        # A loaded 2-core CI machine can stall a tick by more than the default 50 ms; these tests
+        # exercise other faults, so the stalled-loop guard is widened (tests/test_executor.py covers it).
         self.endpoint = f"tcp/127.0.0.1:{free_port()}"
         self.log = str(tmp_path / f"{executor_id}.log")
         self.id = executor_id
@@ -48,7 +50,7 @@ class Rig:
         if self.client is not None:
             self.client.close()
         self.proc = start_executor([], listen=[self.endpoint], log=self.log, executor_id=self.id, key_hex=KEY_HEX,
-                                   adapter=self.adapter, extra=["--state-every", "25", *self.extra])
+                                   adapter=self.adapter, extra=["--state-every", "25", "--max-late", "1.0", *self.extra])
         assert self.proc.wait_stderr("ready:", 60), self.proc.stderr()
         self.client = PlanClient(connect=[self.endpoint], timeout_s=10)
         self.watch = StateWatcher(self.client, ROBOT, self.id)
