@@ -5,6 +5,7 @@ import math
 import numpy as np
 import pytest
 
+from planner.validation.suites.prbm import fully_constrained_tip
 from robots.description import load_dict, load_robot
 from robots.errors import ModelInputError
 from robots.models import get_model
@@ -22,18 +23,6 @@ def rao_robot(ei_scale: float = 1.0):
                       "backbone": {"length": 2 * L, "outer_radius": 0.0004, "youngs_modulus": 2.11e11 * ei_scale,
                                    "density": 7800.0},
                       "tendons": tendons})
-
-
-def fully_constrained_tip(robot, u):
-    """Exact Kirchhoff-rod tip for parallel, fully constrained tendons without external load:
-    each section is an arc of curvature sum(tau r)/EI over the tendons crossing it."""
-    EI = robot.backbone.bending_stiffness
-    arcs = []
-    for a, b in robot.section_bounds():
-        v = sum(u[i] * t.offset * np.array([math.cos(t.angle), math.sin(t.angle)])
-                for i, t in enumerate(robot.tendons) if t.end >= b - 1e-12) / EI
-        arcs.append(Arc(v[0] * (b - a), v[1] * (b - a), b - a))
-    return backbone_from_arcs(arcs, 1).tip_position
 
 
 def test_single_section_converges_to_constant_curvature():

@@ -503,8 +503,32 @@ class _Layout:
     link_stations: list = field(default_factory=list)   # (station a, station b, body) per rigid link
 
 
+class WarmChainModel(Model):
+    """A model whose statics is a damped Newton solve on a :class:`SerialChain`: it starts from
+    the last equilibrium and its factorised Jacobian (a trajectory moves little between samples),
+    unless a guess is given or ``warm`` is off."""
+
+    _last_q: np.ndarray | None = None
+    _last_lu = None
+
+    @property
+    def reference_length(self) -> float:
+        return self.robot.length
+
+    def _newton_start(self, guess, warm: bool, n: int) -> tuple[np.ndarray, Any]:
+        """(q0, lu) for the next solve: the guess, else the last equilibrium, else the straight chain."""
+        if guess is not None:
+            return np.asarray(guess, dtype=float), None
+        if warm and self._last_q is not None:
+            return self._last_q, self._last_lu
+        return np.zeros(n), None
+
+    def _remember(self, out: "NewtonOutcome") -> None:
+        self._last_q, self._last_lu = out.q.copy(), out.lu
+
+
 @register_model("prbm", summary="n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)")
-class PRBModel(Model):
+class PRBModel(WarmChainModel):
     """n-link pseudo-rigid-body model of a tendon-driven rod, tension actuation.
 
     ``disks_per_section`` places that many equally spaced disks in every section (the variable of
@@ -534,14 +558,8 @@ class PRBModel(Model):
         self.c, self.ktheta = (np.array(v) for v in PATTERNS[pattern])
         self.layout = self._make_layout(disks_per_section)
         self._build_chain()
-        self._last_q: np.ndarray | None = None
-        self._last_lu = None
 
     # -- geometry ------------------------------------------------------------------------------
-    @property
-    def reference_length(self) -> float:
-        return self.robot.length
-
     def _make_layout(self, per_section: int | None) -> _Layout:
         robot = self.robot
         bounds = robot.section_bounds()
@@ -748,13 +766,7 @@ class PRBModel(Model):
         fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
         tol = 1e-13 * float(np.max(K))
         t0 = time.perf_counter()
-        lu = None
-        if guess is not None:
-            q0 = np.asarray(guess, dtype=float)
-        elif warm and self._last_q is not None:
-            q0, lu = self._last_q, self._last_lu
-        else:
-            q0 = np.zeros(self.chain.n)
+        q0, lu = self._newton_start(guess, warm, self.chain.n)
         out = damped_newton(fun, q0, tol, lu=lu)
         steps = 0
         if not (out.converged and _stable(out, fun, lu is None)) and np.any(q0):
@@ -765,7 +777,7 @@ class PRBModel(Model):
         if not out.converged:
             raise SolverError(f"{self.robot.name}: PRB statics did not converge ({out.message}, residual "
                               f"{out.residual:.3g} N m); try smaller tensions or loads")
-        self._last_q, self._last_lu = out.q.copy(), out.lu
+        self._remember(out)
         out.state.info = {"seconds": time.perf_counter() - t0, "continuation_steps": steps,  # type: ignore[attr-defined]
                           "stable": is_stable(out.state)}
         return u, K, cl, out

@@ -31,9 +31,9 @@ from scipy.optimize import brentq
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
+from robots.models.base import InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
-from robots.models.prbm import ChainLoads, SerialChain, damped_newton, tension_inverse
+from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, damped_newton, tension_inverse
 from solvers.errors import SolverError
 from solvers.identification import FitResult, Parameter, fit
 
@@ -75,7 +75,7 @@ def bending_angles(R: float, a: float, b: float, pivots: int, force: float, K: f
 
 
 @register_model("sshape-prbm", summary="S-shaped printed backbone PRB model with identified pivot stiffness (seed 002)")
-class SShapePRBModel(Model):
+class SShapePRBModel(WarmChainModel):
     """PRB model of seed 002: N pivots with torsional springs K, two opposite tendons, planar.
 
     ``K`` overrides the description's spring constant (N m / rad); ``params={"spring_constant":
@@ -94,12 +94,6 @@ class SShapePRBModel(Model):
         self.K = float(K) if K is not None else robot.spring_constant
         self.R, self.a, self.b, self.N = bb["R"], bb["a"], bb["b"], bb["pivots"]
         self._build_chain()
-        self._last_q: np.ndarray | None = None
-        self._last_lu = None
-
-    @property
-    def reference_length(self) -> float:
-        return self.robot.length
 
     def _build_chain(self) -> None:
         R, a, b, N = self.R, self.a, self.b, self.N
@@ -184,9 +178,7 @@ class SShapePRBModel(Model):
         K = np.full(self.N, self._K(params))
         cl = self._loads(u, loads)
         fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
-        lu = self._last_lu if guess is None and warm and self._last_q is not None else None
-        q0 = np.asarray(guess, float) if guess is not None else (self._last_q if warm and self._last_q is not None
-                                                                  else np.zeros(self.N))
+        q0, lu = self._newton_start(guess, warm, self.N)
         out = damped_newton(fun, q0, 1e-12 * K[0], lu=lu)
         if not out.converged:
             out = damped_newton(fun, np.zeros(self.N), 1e-12 * K[0], max_iter=200, max_step=0.05)
@@ -194,7 +186,7 @@ class SShapePRBModel(Model):
             raise SolverError(f"{self.robot.name}: S-shape PRB statics has no equilibrium at tensions {u.tolist()} N "
                               f"({out.message}): a hole-to-hole chord collapses, far beyond self-contact "
                               "(contact_force() gives the limit)")
-        self._last_q, self._last_lu = out.q.copy(), out.lu
+        self._remember(out)
         return u, K, out
 
     def _solve(self, u, **options):

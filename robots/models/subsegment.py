@@ -29,9 +29,9 @@ import numpy as np
 from robots.description.subsegment import spring_axial_stiffness, spring_bending_stiffness
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
+from robots.models.base import InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
-from robots.models.prbm import ChainLoads, SerialChain, _stable, damped_newton, tension_inverse
+from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, _stable, damped_newton, tension_inverse
 from solvers.errors import SolverError
 
 SLIDING = ("pull", "release", "none")
@@ -73,7 +73,7 @@ def universal_joint_angles(theta: float, phi: float) -> tuple[float, float]:
 
 
 @register_model("subsegment", summary="TDQCR subsegment statics: universal joints, coil springs, gravity, capstan friction (seed 004)")
-class SubsegmentModel(Model):
+class SubsegmentModel(WarmChainModel):
     """Forward statics of a seed-004 robot: tendon tensions -> universal-joint angles and disk poses.
 
     ``mu`` overrides the description's friction coefficient, ``sliding`` the default friction
@@ -97,12 +97,6 @@ class SubsegmentModel(Model):
         self.mu, self.sliding, self.use_gravity = mu, sliding, gravity
         self._springs_override = springs
         self._build()
-        self._last_q: np.ndarray | None = None
-        self._last_lu = None
-
-    @property
-    def reference_length(self) -> float:
-        return self.robot.length
 
     # -- structure -----------------------------------------------------------------------------
     def _build(self) -> None:
@@ -337,9 +331,7 @@ class SubsegmentModel(Model):
         fun = lambda q, jac=True: self.chain.evaluate(q, K, cl, jac)  # noqa: E731
         tol = 1e-12 * max(1.0, float(np.max(u)) * 0.05)
         t0 = time.perf_counter()
-        lu = self._last_lu if guess is None and warm and self._last_q is not None else None
-        q0 = (np.asarray(guess, float) if guess is not None else
-              self._last_q if warm and self._last_q is not None else np.zeros(self.chain.n))
+        q0, lu = self._newton_start(guess, warm, self.chain.n)
         out = damped_newton(fun, q0, tol, max_iter=100, max_step=0.2, lu=lu)
         steps = 0
         if not (out.converged and _stable(out, fun, lu is None)):
@@ -353,7 +345,7 @@ class SubsegmentModel(Model):
         if not out.converged:
             raise SolverError(f"{self.robot.name}: subsegment statics did not converge ({out.message}, residual "
                               f"{out.residual:.3g} N m); try smaller tensions")
-        self._last_q, self._last_lu = out.q.copy(), out.lu
+        self._remember(out)
         out.seconds = time.perf_counter() - t0  # type: ignore[attr-defined]
         out.continuation = steps  # type: ignore[attr-defined]
         out.loads = cl  # type: ignore[attr-defined]
