@@ -32,6 +32,7 @@ from typing import Any, Callable
 
 import numpy as np
 
+from planner.calibration_inputs import InputEffects
 from planner.datasets.format import Dataset, DatasetError
 from planner.errors import RequestError
 from solvers.identification import FitResult, Parameter, fit
@@ -149,11 +150,24 @@ class Calibration:
     timing: dict = field(default_factory=dict)
     dataset: str = ""
     identifiability: dict = field(default_factory=dict)
+    inputs: InputEffects | None = None       # input effects (drive play, creep) before the mechanics
+    input_params: dict = field(default_factory=dict)   # "<effect>.<name>" -> value
+
+    def actuation_felt(self, ds: Dataset) -> np.ndarray:
+        """The actuation the mechanics feels for each row of ``ds``: the commands, through the
+        input effects (applied to whole trials in time order) when there are any."""
+        if not self.inputs:
+            return np.asarray(ds.act, dtype=float)
+        order = ds.trial_order()
+        ordered = ds.subset(order)
+        out = np.empty_like(np.asarray(ds.act, dtype=float))
+        out[order] = self.inputs.apply(self.inputs.context(ordered, self.robot), self.input_params)
+        return out
 
     def predict(self, ds: Dataset, predictor: MarkerPredictor | None = None) -> np.ndarray:
         """(N, n_markers, 3) predicted marker positions in the measurement frame."""
         markers = ds.meta.markers
-        predictor = predictor or MarkerPredictor(self.model, [m.s for m in markers], ds.act)
+        predictor = predictor or MarkerPredictor(self.model, [m.s for m in markers], self.actuation_felt(ds))
         P, R, _, _ = predictor(self.params)
         out = np.empty((len(ds), len(markers), 3))
         for j, m in enumerate(markers):
@@ -161,6 +175,14 @@ class Calibration:
             body = P[:, j] + np.einsum("nab,b->na", R[:, j], local)
             out[:, j] = body @ self.rotation.T + self.translation
         return out
+
+    def input_effect_table(self) -> dict:
+        """{effect: {parameter: value}} of the fitted input effects."""
+        table: dict = {}
+        for key, v in self.input_params.items():
+            effect, name = key.split(".", 1)
+            table.setdefault(effect, {})[name] = float(v)
+        return table
 
     def registration(self) -> dict:
         return {"rotation": self.rotation.tolist(), "translation_m": self.translation.tolist(),
@@ -173,6 +195,8 @@ class Calibration:
         out = {"model": self.model_name, "robot": self.robot.name, "dataset": self.dataset,
                "params": {k: plain(v) for k, v in self.params.items()}, "fitted": list(self.fitted),
                "registration": self.registration(), "errors": self.errors, "timing_s": self.timing}
+        if self.inputs:
+            out["input_effects"] = self.input_effect_table()
         if self.fit is not None:
             s = self.fit.summary()
             out["fit"] = {"status": s["status"], "message": self.fit.message, "rmse_m": s["rmse"],
@@ -214,7 +238,7 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
               max_nfev: int = 200, starts: int = 1, model_options: dict | None = None, prior: float = 1e-3,
               marker_offset: str = "tangent", progress: Callable[[int, str], Any] | None = None,
               model=None, tol: float = 1e-10, initial: dict | None = None,
-              initial_registration: tuple | None = None) -> Calibration:
+              initial_registration: tuple | None = None, effects: list[str] | None = None) -> Calibration:
     """Fit ``model_name`` for ``robot`` on the ``train_split`` trials of ``ds``; evaluate every split.
 
     ``fit_names``: model parameters to fit (default: the model's calibration defaults);
@@ -230,7 +254,9 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     Kabsch guess (e.g. another model's calibration).
     ``progress(step, note)`` is called on every residual evaluation (at most ``max_nfev`` per start).
     ``marker_offset``: ``tangent`` fits each marker's offset along the backbone tangent, ``full``
-    its whole 3-D offset in the body frame, ``none`` keeps the dataset's offsets."""
+    its whole 3-D offset in the body frame, ``none`` keeps the dataset's offsets.
+    ``effects``: input effects fitted with the model (``backlash``, ``creep``: a memory of the
+    command sequence that a static model lacks; :mod:`planner.calibration_inputs`)."""
     if marker_offset not in ("tangent", "full", "none"):
         raise RequestError(f"marker_offset: got {marker_offset!r}, expected tangent, full or none")
     t_start = time.perf_counter()
@@ -249,6 +275,10 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     if not train_mask.any():
         raise DatasetError(f"dataset has no trials in split {train_split!r}; give trials a split in meta.toml")
     train = ds.subset(train_mask)
+    inputs = InputEffects(list(effects or []), model.actuation)
+    if inputs:
+        train = train.subset(train.trial_order())
+        input_ctx = inputs.context(train, robot)
     markers = train.meta.markers
     meas = train.positions()                                  # (N, M, 3)
     seen = np.all(np.isfinite(meas), axis=2)                   # (N, M)
@@ -266,6 +296,9 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
         return {k: (float(np.asarray(v).reshape(-1)[0]) if specs[k].size == 1 else np.asarray(v)) for k, v in out.items()}
 
     predictor = MarkerPredictor(model, [m.s for m in markers], train.act)
+    input_parameters = inputs.parameters(input_ctx) if inputs else []
+    if inputs:
+        predictor.U = inputs.apply(input_ctx, {pp.name: pp.nominal for pp in input_parameters})
     offsets0 = np.array([m.offset for m in markers])           # (M, 3)
     # closed-form registration at the nominal model: Kabsch between predicted and measured markers
     P0, R0b, _, _ = predictor(full(start))
@@ -289,6 +322,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
                 d0[j] = np.asarray(initial_registration[2].get(m.name, (0.0, 0.0, 0.0)), dtype=float)
         parameters.append(Parameter("reg_marker_offset", np.clip(d0[:, axes].reshape(-1), lo, -lo), lo, -lo,
                                     n_mark * len(axes), "m"))
+    parameters += input_parameters
+    input_keys = [pp.name for pp in input_parameters]
     flat_model = _flat_param_names(specs, list(specs))        # order of the model's packed vector
     cols_model = {key: i for i, key in enumerate(flat_model)}
     fit_cols = [cols_model[key] for key in _flat_param_names(specs, names)]
@@ -301,7 +336,12 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
             d[:, axes] = np.asarray(p["reg_marker_offset"], dtype=float).reshape(n_mark, len(axes))
         return Rr, t, d
 
+    def input_values(p: dict) -> dict:
+        return {k: float(np.asarray(p[k], dtype=float).reshape(-1)[0]) for k in input_keys}
+
     def predict_train(p: dict, jacobian: bool):
+        if inputs:
+            predictor.U = inputs.apply(input_ctx, input_values(p))
         P, Rb, dP, dR = predictor(full(p), jacobian=jacobian)
         Rr, t, d = unpack(p)
         local = offsets0 + d                                  # (M, 3)
@@ -354,6 +394,9 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
                 for q, a in enumerate(axes):
                     Jd[:, j, :, j * len(axes) + q] = frame[:, j, :, a]
             cols.append(Jd)
+        if inputs:   # d marker / d q = d marker / d zero_offset (the command enters as q + z)
+            Jq = np.einsum("ab,nmbk->nmak", Rr, dbody[..., zero_cols])
+            cols.append(np.einsum("nmai,nik->nmak", Jq, inputs.derivatives(input_ctx, input_values(p))))
         J = np.concatenate(cols, axis=-1)                       # (N, M, 3, n_total)
         J = J[seen].reshape(-1, J.shape[-1])
         Jp = np.zeros((len(x_nom), J.shape[1]))
@@ -364,6 +407,9 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
 
 
     use_jac = predictor.fast and getattr(model, "marker_frames", None) is not None
+    zero_cols = [cols_model[("zero_offset", i)] for i in range(model.n_actuators)] if "zero_offset" in specs else None
+    if inputs and (zero_cols is None or specs["zero_offset"].size != model.n_actuators):
+        use_jac = False    # no sensitivity to the actuation: finite differences throughout
     t_fit = time.perf_counter()
     result = fit(residual, parameters, jacobian=jacobian if use_jac else None, loss=loss, f_scale=f_scale,
                  max_nfev=max_nfev, starts=starts, xtol=tol, ftol=tol)
@@ -374,7 +420,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
     params = full({n: p[n] for n in names})
     cal = Calibration(model_name, robot, model, params, names, Rr, t,
                       {m.name: d[j].tolist() for j, m in enumerate(markers)}, fit=result,
-                      dataset=str(ds.path or ds.meta.name))
+                      dataset=str(ds.path or ds.meta.name), inputs=inputs if inputs else None,
+                      input_params=input_values(p))
     data_only = FitResult(result.params, result.x, result.cost, result.rmse, result.residuals[:n_data],
                           result.jacobian[:n_data], {}, {}, result.nfev, result.status, result.message)
     cal.identifiability = identifiability(data_only, parameters)
@@ -533,7 +580,8 @@ def write_calibrated(cal: Calibration, out: str | Path) -> dict:
                                 "params": plain, "registration": cal.registration(), "errors": cal.errors,
                                 "fitted": cal.fitted,
                                 "params_for_original_robot": {k: np.asarray(v).tolist() for k, v in cal.params.items()},
-                                "original_robot": cal.robot.name})
+                                "original_robot": cal.robot.name,
+                                "input_effects": cal.input_effect_table()})
     return {"robot": str(out), "calibration": str(sidecar)}
 
 
@@ -552,8 +600,15 @@ def load_calibrated(path: str | Path, model_options: dict | None = None) -> Cali
     params = {n: np.asarray(specs[n].nominal, dtype=float) for n in specs}
     params.update({k: np.asarray(v, dtype=float) for k, v in data["params"].items()})
     reg = data["registration"]
+    table = data.get("input_effects") or {}
+    inputs = InputEffects(list(table), model.actuation) if table else None
+    if inputs:
+        for e in inputs.effects:   # the bounds are not needed to predict: the specs only name the parameters
+            inputs.specs[e.name] = {k: None for k in table[e.name]}
+    values = {f"{e}.{k}": float(v) for e, kv in table.items() for k, v in kv.items()}
     return Calibration(data["model"], robot, model, params, data.get("fitted", []), np.asarray(reg["rotation"]),
-                       np.asarray(reg["translation_m"]), dict(reg["marker_offset_correction_m"]), errors=data["errors"])
+                       np.asarray(reg["translation_m"]), dict(reg["marker_offset_correction_m"]), errors=data["errors"],
+                       inputs=inputs, input_params=values)
 
 
 def plot_paths(cal: Calibration, ds: Dataset, path: str | Path, split: str | None = None, max_trials: int = 12) -> Path:

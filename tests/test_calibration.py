@@ -174,3 +174,57 @@ def test_thin_train_keeps_all_held_out(setup):
     assert keep[ds.split_mask("train")].sum() == sum(len(range(0, 16, 3)) for _ in range(9))
     with pytest.raises(Exception, match="stride must be >= 1"):
         thin_train(ds, 0)
+
+
+def test_backlash_input_effect_is_fitted_with_the_model(tmp_path):
+    """Data made with a 0.6 mm drive play on every tendon (out-and-back strokes, so the play shows
+    as a loading/unloading gap): the calibration with ``effects=["backlash"]`` finds the width,
+    reaches the noise, and the calibration files reproduce its predictions, rows in any order."""
+    from robots.effects import get_effect
+
+    from planner.calibration_inputs import InputEffects
+
+    robot = load_robot("opencr-ftdcr-v4")
+    model = get_model("pcc-statics", robot)
+    rng = np.random.default_rng(3)
+    U, trial, t = [], [], []
+    for k in range(10):
+        b = rng.uniform(0.0, 0.006, 9)
+        s = np.r_[np.linspace(0, 1, 10), np.linspace(1, 0, 10)[1:]][:, None]
+        U.append(b * s)
+        trial += [f"run{k}"] * len(s)
+        t += list(np.arange(len(s)) * 0.5)
+    U = np.vstack(U)
+    trials = tuple(Trial(f"run{k}", split="val" if k % 5 == 4 else "train", pattern="stroke") for k in range(10))
+    meta = Meta(robot.name, "displacement", (Marker("tip", robot.length, (0.0, 0.0, 0.0)),), trials=trials)
+    ds = Dataset(meta, np.arange(len(U)), np.array(trial, dtype=object), np.array(t), U, {"tip": np.zeros((len(U), 3))})
+    chain = InputEffects(["backlash"], "displacement")
+    ctx = chain.context(ds, robot)
+    chain.parameters(ctx)
+    felt = chain.apply(ctx, {"backlash.width": 6e-4, "backlash.spread": 0.0})
+    assert np.max(np.abs(felt - U)) == pytest.approx(6e-4, rel=1e-9) and get_effect("backlash").name == "backlash"
+    res = model.solve_batch(felt, TRUE, stations=(robot.length,))
+    ds.markers["tip"] = res.positions[:, 0] + rng.normal(0, 1e-4, (len(U), 3))
+    fit_names = ["bending_stiffness_scale", "zero_offset"]
+    plain = calibrate(ds, robot, model=model, loss="linear", fit_names=fit_names, fixed={k: TRUE[k] for k in
+                      ("tendon_angle_offset", "tendon_stiffness", "gravity")}, marker_offset="none")
+    cal = calibrate(ds, robot, model=model, loss="linear", fit_names=fit_names, fixed={k: TRUE[k] for k in
+                    ("tendon_angle_offset", "tendon_stiffness", "gravity")}, marker_offset="none", effects=["backlash"])
+    width = cal.input_effect_table()["backlash"]["width"]
+    assert width == pytest.approx(6e-4, rel=0.1)
+    assert cal.errors["val"]["rms_mm"] < 0.25 < plain.errors["val"]["rms_mm"]      # noise 0.17 mm (3-D rms)
+    files = write_calibrated(cal, tmp_path / "bl.toml")
+    back = load_calibrated(files["robot"])
+    shuffled = ds.subset(rng.permutation(len(ds)))
+    np.testing.assert_allclose(back.predict(shuffled), cal.predict(shuffled), atol=1e-9)
+    np.testing.assert_allclose(np.sort(cal.predict(shuffled)[:, 0, 0]), np.sort(cal.predict(ds)[:, 0, 0]), atol=1e-9)
+
+
+def test_calibration_refuses_effects_that_need_the_model_state():
+    from planner.calibration_inputs import InputEffects
+    from planner.errors import RequestError
+
+    with pytest.raises(RequestError, match="tendon_friction.*crp diagnose"):
+        InputEffects(["tendon_friction"], "displacement")
+    with pytest.raises(RequestError, match="unknown effect 'glue'"):
+        InputEffects(["glue"], "displacement")

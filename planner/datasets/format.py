@@ -132,6 +132,13 @@ class Dataset:
             seen.setdefault(str(tr), None)
         return list(seen)
 
+    def trial_order(self) -> np.ndarray:
+        """Row order grouping the rows by trial (first-appearance order), in time order within a
+        trial (file order among equal times): what effects with memory need."""
+        rank = {tid: k for k, tid in enumerate(self.trial_ids())}
+        keys = np.array([rank[str(t)] for t in self.trial])
+        return np.lexsort((np.arange(len(keys)), np.asarray(self.t, dtype=float), keys))
+
     def trial_info(self, trial_id: str) -> Trial:
         for tr in self.meta.trials:
             if tr.id == trial_id:

@@ -34,14 +34,6 @@ class Prepared:
     mount: np.ndarray | None = None    # (N,) mount id per sample (or None)
 
 
-def _order(ds: Dataset) -> np.ndarray:
-    """Rows grouped by trial (first-appearance order), in file order within a trial (the reader
-    checks that time runs forward there)."""
-    rank = {tid: k for k, tid in enumerate(ds.trial_ids())}
-    keys = np.array([rank[str(t)] for t in ds.trial])
-    return np.argsort(keys, kind="stable")
-
-
 MIN_TRIALS = 6
 
 
@@ -70,7 +62,7 @@ def _chunk_trials(ds: Dataset) -> Dataset:
 
 
 def prepare(ds: Dataset, robot, actuation: str) -> Prepared:
-    order = _order(ds)
+    order = ds.trial_order()
     ds = ds.subset(order)
     chunked = len(ds.trial_ids()) < 3 and len(ds) >= 30
     if chunked:

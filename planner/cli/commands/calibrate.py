@@ -23,6 +23,9 @@ def register(sub, common) -> None:
     p.add_argument("--f-scale", type=float, help="robust loss scale in m (default 1.5 %% of the robot length)")
     p.add_argument("--marker-offset", default="tangent", choices=("tangent", "full", "none"),
                    help="fit each marker's offset along the tangent (default), in 3-D, or not at all")
+    p.add_argument("--effect", action="append", default=[], metavar="EFFECT",
+                   help="input effect fitted with the model (repeatable or comma-separated): backlash (drive "
+                        "play: a memory of the motion direction), creep")
     p.add_argument("--max-nfev", type=int, default=200, help="least-squares evaluation budget")
     p.add_argument("--train-stride", type=int, default=1,
                    help="fit on every N-th sample of each train trial (slow models, dense grids); held-out "
@@ -53,6 +56,7 @@ def run(args) -> Output:
     try:
         cal = calibrate(ds, robot, args.model, fit_names=fit_names, loss=args.loss, f_scale=args.f_scale,
                         max_nfev=args.max_nfev, marker_offset=args.marker_offset,
+                        effects=[e.strip() for v in args.effect for e in v.split(",") if e.strip()],
                         progress=lambda step, note: bar.update(step, note))
     finally:
         bar.close()
@@ -70,6 +74,8 @@ def run(args) -> Output:
     text = [f"calibrated {cal.model_name} for {robot.name} on {ds.path} (train split): "
             f"{cal.timing['total_s']:.1f} s, {data.get('fit', {}).get('nfev', '?')} evaluations",
             error_table(cal.errors)]
+    for effect, values in cal.input_effect_table().items():
+        text.append(f"input effect {effect}: " + ", ".join(f"{k} = {v:.4g}" for k, v in values.items()))
     gauges = cal.identifiability.get("gauges", [])
     if gauges:
         text.append("indistinguishable together (symmetries of the data): " + "; ".join("+".join(g) for g in gauges))
