@@ -106,12 +106,15 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     robot = load_robot(ds.resolve_robot())
     train = ds.subset(ds.split_mask("train"))
     val = ds.subset(ds.split_mask("val"))
-    # 1. the product's calibration, default settings (pcc-statics with axial compression and gravity)
+    # 1. the product's calibration as `crp validate opencr` runs it (pcc-statics with axial
+    #    compression and gravity, and the drive-play input effect)
+    from planner.validation.suites.opencr import EFFECTS
+
     cal_times = []
     cal = None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        cal = calibrate(ds, robot, "pcc-statics")
+        cal = calibrate(ds, robot, "pcc-statics", effects=list(EFFECTS))
         cal_times.append(time.perf_counter() - t0)
     step("calibration")
     # 2. the same physics as the baseline: no gravity, inextensible
@@ -174,7 +177,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     extrapolated = float(np.median(jac_base)) * len(train) * evaluations
     step("jacobians")
     figures = [
-        figure("full calibration, v4 train (pcc-statics, axial + gravity, 1620 samples)", cal_times, "s"),
+        figure("full calibration, v4 train (pcc-statics, axial + gravity + backlash, 1620 samples)", cal_times, "s"),
         figure("full calibration, v4 train, baseline physics (no gravity, inextensible)", [cal_b_time], "s"),
         figure("prediction per sample, batched (v4 val, 443 samples)", per_sample, "us"),
         figure("prediction, one sample through forward()", single, "ms"),

@@ -4,6 +4,10 @@ error on their val split (never fitted), for v4 and v6.
 Targets (issue 9): v4 val mean tip error <= 5 mm; beside it the authors' own published held-out
 result after system identification, 7.7 mm on v4 (4.1 % of 186.5 mm), which v4 must beat and v6
 is held to in % of length. Each case carries RMS, 95th percentile, max and the per-pattern means.
+
+The model is pcc-statics with the ``backlash`` input effect (drive play): chosen by leave-one-
+pattern-family-out cross-validation inside the train splits (``benchmarks/calibration_cv.py``),
+never by the val split (docs/calibration.md).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ SUMMARY = "OpenCR FTDCR v4/v6: calibrate on the authors' train split, tip error 
 
 PUBLISHED_MM = 7.7
 PUBLISHED_PCT = 4.1
+EFFECTS = ("backlash",)
 
 
 def _details(e: dict) -> dict:
@@ -40,7 +45,7 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
         ds = read_dataset(converted(f"opencr-{v}"))
         robot = load_robot(ds.resolve_robot())
         start = bar.count if bar else 0
-        cal = calibrate(ds, robot, model, max_nfev=nfev, progress=(lambda k, note: bar.update(k, f"{v} {note}"))
+        cal = calibrate(ds, robot, model, max_nfev=nfev, effects=list(EFFECTS), progress=(lambda k, note: bar.update(k, f"{v} {note}"))
                         if bar else None)
         val, train = cal.errors["val"], cal.errors["train"]
         d = _details(val)
@@ -54,7 +59,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
                                                                                               if k != "mean_pct"}))
         extra["fits"][v] = {"train_mean_mm": train["mean_mm"], "val_mean_mm": val["mean_mm"],
                             "fit_s": cal.timing["fit_s"], "evaluations": cal.fit.nfev if cal.fit else None,
-                            "gauges": cal.identifiability.get("gauges", [])}
+                            "gauges": cal.identifiability.get("gauges", []),
+                            "input_effects": cal.input_effect_table()}
         if bar:   # the fit may stop early: move to this version's end
             bar.update(max(0, start + nfev - bar.count), v)
     if bar:
