@@ -162,6 +162,9 @@ def test_cli_calibrate(setup, tmp_path):
     proc = subprocess.run(crp_command() + ["calibrate", "--data", str(tmp_path / "data"), "--fit", "nope", "--json"],
                           capture_output=True, text=True, timeout=600)
     assert proc.returncode == 2 and "no parameter 'nope'" in json.loads(proc.stdout)["error"]["message"]
+    proc = subprocess.run(crp_command() + ["calibrate", "--data", str(tmp_path / "data"), "--effect", "tendon_friction",
+                                           "--json"], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 2 and "crp diagnose" in json.loads(proc.stdout)["error"]["message"]
     read_dataset(tmp_path / "data")
 
 
