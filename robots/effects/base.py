@@ -157,14 +157,17 @@ def play(lower: np.ndarray, upper: np.ndarray, starts: np.ndarray, rest: np.ndar
     trial starting from ``rest`` (the robot is assumed to come from rest). (N, n) arrays."""
     N = lower.shape[0]
     y = np.empty_like(lower)
-    is_start = np.zeros(N, dtype=bool)
-    is_start[starts] = True
-    prev = np.asarray(rest, dtype=float).copy()
-    for k in range(N):
-        if is_start[k]:
-            prev = np.asarray(rest, dtype=float).copy()
-        prev = np.minimum(np.maximum(prev, lower[k]), upper[k])
-        y[k] = prev
+    if N == 0:
+        return y
+    starts = np.unique(np.r_[0, np.asarray(starts, dtype=int)])
+    lengths = np.r_[starts[1:], N] - starts
+    # the trials are independent: step them together, one row of each per step
+    prev = np.tile(np.asarray(rest, dtype=float), (len(starts), 1))
+    for k in range(int(lengths.max())):
+        live = np.flatnonzero(lengths > k)
+        rows = starts[live] + k
+        prev[live] = np.minimum(np.maximum(prev[live], lower[rows]), upper[rows])
+        y[rows] = prev[live]
     return y
 
 
