@@ -407,8 +407,9 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
 
 
     use_jac = predictor.fast and getattr(model, "marker_frames", None) is not None
-    zero_cols = [cols_model[("zero_offset", i)] for i in range(model.n_actuators)] if "zero_offset" in specs else None
-    if inputs and (zero_cols is None or specs["zero_offset"].size != model.n_actuators):
+    per_actuator_zero = "zero_offset" in specs and specs["zero_offset"].size == model.n_actuators
+    zero_cols = [cols_model[("zero_offset", i)] for i in range(model.n_actuators)] if per_actuator_zero else None
+    if inputs and zero_cols is None:
         use_jac = False    # no sensitivity to the actuation: finite differences throughout
     t_fit = time.perf_counter()
     result = fit(residual, parameters, jacobian=jacobian if use_jac else None, loss=loss, f_scale=f_scale,
