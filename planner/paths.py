@@ -30,6 +30,7 @@ class Path:
     points: np.ndarray
     spec: dict = field(default_factory=dict)
     evaluator: Callable[[np.ndarray], np.ndarray] | None = field(default=None, repr=False)
+    breaks: tuple[float, ...] = ()   # normalised arc lengths of corners (the tip must stop there)
 
     @property
     def dimension(self) -> int:
@@ -52,8 +53,8 @@ class Path:
         return pts
 
     def sample(self, count: int) -> tuple[np.ndarray, np.ndarray]:
-        """(u, points) at ``count`` points equally spaced in arc length."""
-        u = np.linspace(0.0, 1.0, count)
+        """(u, points) at ``count`` points equally spaced in arc length, plus the corners."""
+        u = np.union1d(np.linspace(0.0, 1.0, count), np.asarray(self.breaks, dtype=float))
         return u, self.at(u)
 
 
@@ -98,6 +99,21 @@ def _points(spec: dict, key: str, minimum: int) -> np.ndarray:
     return arr
 
 
+def _corners(vertices: np.ndarray, min_turn_rad: float = 1e-6) -> tuple[float, ...]:
+    """Normalised arc lengths of the interior vertices where a polyline turns."""
+    seg = np.diff(vertices, axis=0)
+    lengths = np.linalg.norm(seg, axis=1)
+    keep = lengths > 0
+    seg, lengths = seg[keep], lengths[keep]
+    cum = np.cumsum(lengths)
+    out = []
+    for k in range(len(seg) - 1):
+        c = float(np.dot(seg[k], seg[k + 1]) / (lengths[k] * lengths[k + 1]))
+        if math.acos(max(-1.0, min(1.0, c))) > min_turn_rad:
+            out.append(float(cum[k] / cum[-1]))
+    return tuple(out)
+
+
 def _densify(vertices: np.ndarray, per_edge: int = 100) -> np.ndarray:
     """Dense points along a polygon (for plots); evaluation stays exact through the vertices."""
     parts = [np.linspace(a, b, per_edge, endpoint=False) for a, b in zip(vertices[:-1], vertices[1:])]
@@ -111,6 +127,7 @@ def build_path(spec: dict[str, Any]) -> Path:
     if "preset" in spec:
         return preset(spec["preset"])
     kind = spec.get("type")
+    breaks: tuple[float, ...] = ()
     if kind not in TYPES:
         raise RequestError(f"path.type: got {kind!r}, expected one of {', '.join(TYPES)} (or 'preset')")
     if kind == "line":
@@ -140,7 +157,7 @@ def build_path(spec: dict[str, Any]) -> Path:
         verts = corner[:2] + side * (verts2[:, :1] * sx * ex + verts2[:, 1:] * ey)
         if corner.shape == (3,):
             verts = np.column_stack([verts, np.full(len(verts), corner[2])])
-        pts = _densify(verts)
+        pts, breaks = _densify(verts), _corners(verts)
     elif kind == "s-shape":
         start = _point(spec, "start")
         dx, dy = float(spec.get("dx", 0.08)), float(spec.get("dy", 0.08))
@@ -153,9 +170,10 @@ def build_path(spec: dict[str, Any]) -> Path:
         verts = np.array(verts)
         if start.shape == (3,):
             verts = np.column_stack([verts, np.full(len(verts), start[2])])
-        pts = _densify(verts)
+        pts, breaks = _densify(verts), _corners(verts)
     elif kind == "polyline":
-        pts = _densify(_points(spec, "points", 2))
+        verts = _points(spec, "points", 2)
+        pts, breaks = _densify(verts), _corners(verts)
     else:  # spline
         way = _points(spec, "points", 2)
         d = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(way, axis=0), axis=1))])
@@ -163,7 +181,7 @@ def build_path(spec: dict[str, Any]) -> Path:
             raise RequestError("path.points: consecutive spline waypoints must differ")
         spline = CubicSpline(d, way, bc_type="natural")
         pts = spline(np.linspace(0.0, d[-1], 2000 * len(way)))
-    return Path(kind, np.asarray(pts, dtype=float), dict(spec))
+    return Path(kind, np.asarray(pts, dtype=float), dict(spec), breaks=breaks)
 
 
 # Seed 001's six demand paths in the top-left quadrant (x < 0, y > 0 in the seed001-tdcr frame),

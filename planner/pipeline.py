@@ -160,17 +160,27 @@ def _midpoint_tips(model, law, n: int, u: np.ndarray) -> tuple[np.ndarray, np.nd
     return mids, np.array([model.tip(q) for q in law.path_at(mids)[:, :n]])
 
 
-def _predict(law, u: np.ndarray, waypoint_tips: np.ndarray, mids: np.ndarray, mid_tips: np.ndarray) -> np.ndarray:
+def _predict(law, u: np.ndarray, waypoint_tips: np.ndarray, mids: np.ndarray, mid_tips: np.ndarray,
+             breaks=()) -> np.ndarray:
     """Model-predicted tip at every sample. The commands are a function of the path parameter only
     (q = q(s(t))), so the predicted tip is too: the inverse's tips at the waypoints, forward solves
-    at the midpoints, and a cubic spline in s through both, evaluated at every sample's s."""
+    at the midpoints, and a cubic spline in s through both (one per piece between corners),
+    evaluated at every sample's s."""
     s_all = np.concatenate([u, mids])
     order = np.argsort(s_all)
-    spline = CubicSpline(s_all[order], np.vstack([waypoint_tips, mid_tips])[order], axis=0)
-    return spline(np.clip(law.s, 0.0, 1.0))
+    s_all, tips = s_all[order], np.vstack([waypoint_tips, mid_tips])[order]
+    s_eval = np.clip(law.s, 0.0, 1.0)
+    edges = [0.0, *sorted(breaks), 1.0]
+    out = np.empty((len(s_eval), tips.shape[1]))
+    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
+        inside = (s_all >= a - 1e-12) & (s_all <= b + 1e-12)
+        sel = (s_eval >= a) & ((s_eval < b) if k < len(edges) - 2 else (s_eval <= b))
+        if np.any(sel):
+            out[sel] = CubicSpline(s_all[inside], tips[inside], axis=0)(s_eval[sel])
+    return out
 
 
-def _time_law(request, u, q, disp, limits, disp_limits, names):
+def _time_law(request, u, q, disp, limits, disp_limits, names, breaks=()):
     """One time law for every constrained coordinate: the model's channel, and displacements too."""
     coords, lower, upper, vmax, amax = q, limits.lower, limits.upper, limits.rate, limits.accel
     coord_names = [f"{n} {limits.name}" for n in names]
@@ -181,7 +191,7 @@ def _time_law(request, u, q, disp, limits, disp_limits, names):
         coord_names += [f"{n} displacement" for n in names]
     try:
         return time_parametrize(u, coords, vmax, amax, duration=request.duration, rate=request.rate,
-                                names=coord_names, lower=lower, upper=upper)
+                                names=coord_names, lower=lower, upper=upper, breaks=breaks)
     except InfeasibleError as exc:
         raise PlanningError(str(exc), details={"constraint": exc.constraint, "where": exc.where,
                                                "closest": exc.closest}) from None
@@ -217,7 +227,7 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
         if disp is not None:
             check_range(names, disp, disp_limits, u)
         t0 = time.perf_counter()
-        law = _time_law(request, u, q, disp, limits, disp_limits, names)
+        law = _time_law(request, u, q, disp, limits, disp_limits, names, path.breaks)
         timings["time_law_s"] += time.perf_counter() - t0
         t0 = time.perf_counter()
         mids, mid_tips = _midpoint_tips(model, law, n, u)
@@ -257,7 +267,7 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     t0 = time.perf_counter()
     planned = path.at(law.s)
     if refinement == "none":
-        predicted, solves = _predict(law, u, tips, mids, mid_tips), len(mids)
+        predicted, solves = _predict(law, u, tips, mids, mid_tips, path.breaks), len(mids)
     else:  # the dynamics model's own prediction of the refined commands, every sample
         predicted, solves = dynamic_tips, len(tq)
     snaps = []

@@ -14,6 +14,11 @@ infeasible and the error reports the fastest feasible duration.
 Coordinates with position bounds (tension >= preload) are interpolated with a shape-preserving
 PCHIP where a waypoint sits on a bound: a cubic spline would dip below the preload between two
 waypoints, PCHIP cannot leave the range of neighbouring waypoints.
+
+A path with corners (``breaks``: path parameters where the tip path turns sharply, e.g. a
+square's vertices) is interpolated piece by piece, each piece with its own splines, and timed
+rest-to-rest from corner to corner: the actuator path has a kink there, which a finite
+acceleration can only pass at standstill (a spline across it would cut the corner).
 """
 
 from __future__ import annotations
@@ -121,13 +126,50 @@ class BoundedPath:
         return self(s, 2)
 
 
+class PiecewisePath:
+    """A geometric path made of :class:`BoundedPath` pieces joined (C0 only) at corners."""
+
+    def __init__(self, pieces: list[BoundedPath]):
+        self.pieces = pieces
+        self.edges = np.array([p.s[0] for p in pieces] + [pieces[-1].s[-1]])
+
+    def __call__(self, path_positions, order: int = 0):
+        x = np.asarray(path_positions, dtype=float)
+        flat = np.atleast_1d(x)
+        which = np.clip(np.searchsorted(self.edges, flat, side="right") - 1, 0, len(self.pieces) - 1)
+        out = np.empty(flat.shape + (self.pieces[0].dof,))
+        for k, piece in enumerate(self.pieces):
+            sel = which == k
+            if np.any(sel):
+                out[sel] = piece(flat[sel], order)
+        return out.reshape(x.shape + (self.pieces[0].dof,))
+
+
+def _pieces(grid_s: np.ndarray, aug: np.ndarray, breaks, lo_aug, hi_aug) -> list[BoundedPath]:
+    """The path split at ``breaks`` (each must be a grid value), one BoundedPath per piece."""
+    edges = [float(grid_s[0])]
+    for b in sorted(float(b) for b in breaks):
+        if grid_s[0] < b < grid_s[-1]:
+            if np.min(np.abs(grid_s - b)) > 1e-12:
+                raise ValueError(f"break {b} is not a grid point of the path")
+            edges.append(b)
+    edges.append(float(grid_s[-1]))
+    pieces = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        idx = (grid_s >= a - 1e-12) & (grid_s <= b + 1e-12)
+        pieces.append(BoundedPath(grid_s[idx], aug[idx], lo_aug, hi_aug))
+    return pieces
+
+
 def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float | None = None,
                      rate: float = 100.0, tolerance: float = 1e-6, max_refinements: int = 5,
-                     names: list[str] | None = None, lower=None, upper=None) -> TimeLaw:
+                     names: list[str] | None = None, lower=None, upper=None, breaks=()) -> TimeLaw:
     """Time law for the path through ``q_grid`` (shape (M, n)) at ``grid_s`` (increasing, 0..1).
 
     ``lower``/``upper`` are position bounds per coordinate (checked on every sample, and used to
-    choose bound-safe interpolation)."""
+    choose bound-safe interpolation). ``breaks``: grid values where the path has a corner; the law
+    comes to rest there (pieces timed rest-to-rest, a requested duration shared in proportion to
+    the pieces' fastest times)."""
     grid_s = np.asarray(grid_s, dtype=float)
     q_grid = np.asarray(q_grid, dtype=float)
     if q_grid.ndim == 1:
@@ -145,30 +187,55 @@ def time_parametrize(grid_s, q_grid, vel_limits, acc_limits, *, duration: float 
     aug = np.column_stack([q_grid / scale, grid_s])
     lo_aug = None if lower is None else np.append(np.broadcast_to(lower, (n,)) / scale, -np.inf)
     hi_aug = None if upper is None else np.append(np.broadcast_to(upper, (n,)) / scale, np.inf)
-    path = BoundedPath(grid_s, aug, lo_aug, hi_aug)
+    pieces = _pieces(grid_s, aug, breaks, lo_aug, hi_aug)
+    path = pieces[0] if len(pieces) == 1 else PiecewisePath(pieces)
+    total_s = float(grid_s[-1] - grid_s[0])
     points = max(200, 2 * len(grid_s))
+    # toppra enforces the limits at its grid points only; between them a time-optimal law (at a
+    # limit by construction) can exceed it slightly. A sample over a limit makes the next round
+    # both refine the grid and plan to limits shrunk by twice the excess seen: the law stays
+    # within the true limits at every sample, at the cost of that share of speed
+    margin = {"velocity": 1.0, "acceleration": 1.0}
     for refinement in range(max_refinements + 1):
-        gridpoints = np.linspace(grid_s[0], grid_s[-1], points)
-        traj = _solve(path, np.append(vlim_s, _BIG), np.append(alim_s, _BIG), gridpoints)
-        if traj is None:
-            raise InfeasibleError(
-                "TOPPRA found no feasible time law: the path needs an actuator rate or acceleration "
-                "beyond its limits even at rest-to-rest minimum speed", constraint="velocity/acceleration")
-        optimal = float(traj.duration)
+        vplan, aplan = vlim_s / margin["velocity"], alim_s / margin["acceleration"]
+        solved = []
+        for k, piece in enumerate(pieces):
+            share = float(piece.s[-1] - piece.s[0]) / total_s
+            gridpoints = np.linspace(piece.s[0], piece.s[-1], max(50, int(np.ceil(points * share))))
+            traj = _solve(piece, np.append(vplan, _BIG), np.append(aplan, _BIG), gridpoints)
+            if traj is None:
+                where = "" if len(pieces) == 1 else f" (piece {k + 1} of {len(pieces)}, from s = {piece.s[0]:.4g})"
+                raise InfeasibleError(
+                    "TOPPRA found no feasible time law: the path needs an actuator rate or acceleration "
+                    f"beyond its limits even at rest-to-rest minimum speed{where}", constraint="velocity/acceleration",
+                    where=where.strip(" ()") or "whole path")
+            solved.append((piece, gridpoints, traj, float(traj.duration)))
+        optimal = sum(item[3] for item in solved)
         if duration is not None:
             if duration < optimal * (1 - 1e-9):
+                # the fastest law that holds at every sample may need a finer grid or a margin
+                fastest_law = time_parametrize(grid_s, q_grid, vel_limits, acc_limits, rate=rate, tolerance=tolerance,
+                                               max_refinements=max_refinements, names=names, lower=lower,
+                                               upper=upper, breaks=breaks)
+                fastest = max(optimal, fastest_law.duration)
                 raise InfeasibleError(
-                    f"requested duration {duration:.4g} s is shorter than the fastest feasible {optimal:.4g} s "
+                    f"requested duration {duration:.4g} s is shorter than the fastest feasible {fastest:.4g} s "
                     "under the actuator velocity/acceleration limits",
-                    constraint="duration", where="whole path", closest={"duration_s": optimal})
-            traj = _match_duration(path, vlim_s, alim_s, gridpoints, duration, optimal, traj)
-        law = _sample(traj, duration or optimal, rate, n, optimal, points)
+                    constraint="duration", where="whole path", closest={"duration_s": fastest})
+            shares = [duration * fastest / optimal for *_, fastest in solved]
+            timed = [(_match_duration(piece, vplan, aplan, gp, d, fastest, traj), d)
+                     for (piece, gp, traj, fastest), d in zip(solved, shares)]
+        else:
+            timed = [(traj, fastest) for _, _, traj, fastest in solved]
+        law = _sample(timed, rate, n, optimal, points)
         law.q, law.qd, law.qdd = law.q * scale, law.qd * scale, law.qdd * scale
         law.path, law.scale = path, scale
         violation = _worst_violation(law, vlim, alim, lower, upper)
         if violation is None or violation[0] <= tolerance:
             return law
         points *= 2
+        if violation[1] in margin:
+            margin[violation[1]] *= 1.0 + 2.0 * violation[0]
     ratio, kind, i, t = violation
     raise InfeasibleError(
         f"timed trajectory exceeds the {kind} limit of {names[i]} by {ratio * 100:.3g}% at t = {t:.3f} s "
@@ -222,15 +289,26 @@ class _Scaled:
         return self.traj(np.asarray(t) / self.factor, order) / self.factor**order
 
 
-def _sample(traj, duration, rate, n, optimal, points) -> TimeLaw:
-    factor = duration / traj.duration
-    timed = _Scaled(traj, factor) if factor > 1 + 1e-12 else traj
-    T = float(timed.duration)
+def _sample(pieces: list[tuple], rate, n, optimal, points) -> TimeLaw:
+    """Samples at ``rate`` of the pieces (toppra trajectory, duration to last) played one after
+    the other; each is slowed uniformly to its duration."""
+    timed = []
+    for traj, duration in pieces:
+        factor = duration / traj.duration
+        timed.append(_Scaled(traj, factor) if factor > 1 + 1e-12 else traj)
+    ends = np.cumsum([float(tr.duration) for tr in timed])
+    T = float(ends[-1])
     count = max(2, int(np.ceil(T * rate - 1e-6)) + 1)
     t = np.linspace(0.0, T, count)
-    q = np.asarray(timed(t, 0))
-    qd = np.asarray(timed(t, 1))
-    qdd = np.asarray(timed(t, 2))
+    which = np.minimum(np.searchsorted(ends, t, side="right"), len(timed) - 1)
+    starts = np.r_[0.0, ends[:-1]]
+    dim = n + 1
+    q, qd, qdd = (np.empty((count, dim)) for _ in range(3))
+    for k, tr in enumerate(timed):
+        sel = which == k
+        if np.any(sel):
+            local = np.clip(t[sel] - starts[k], 0.0, float(tr.duration))
+            q[sel], qd[sel], qdd[sel] = (np.asarray(tr(local, order)).reshape(-1, dim) for order in (0, 1, 2))
     return TimeLaw(t=t, s=q[:, n], q=q[:, :n], qd=qd[:, :n], qdd=qdd[:, :n], duration=T,
                    optimal_duration=optimal, grid_points=points)
 

@@ -55,3 +55,13 @@ def test_3d_spline_through_waypoints():
 def test_bad_paths_name_the_field(spec, field):
     with pytest.raises(RequestError, match=field.replace(".", r"\.")):
         build_path(spec)
+
+
+def test_polylines_know_their_corners_and_sample_them():
+    path = preset("square")
+    assert path.breaks == pytest.approx((0.25, 0.5, 0.75))
+    u, pts = path.sample(10)                     # 10 equally spaced + the three corners
+    assert len(u) == 13 and all(np.any(np.isclose(u, b)) for b in path.breaks)
+    assert preset("circle").breaks == ()
+    straight = build_path({"type": "polyline", "points": [[0, 0], [0.01, 0], [0.02, 0], [0.02, 0.01]]})
+    assert straight.breaks == pytest.approx((2 / 3,))   # the collinear vertex is no corner

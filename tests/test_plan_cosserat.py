@@ -53,6 +53,21 @@ def test_predicted_tip_tracks_the_path(circle):
     assert circle.duration == pytest.approx(10.0)
 
 
+def test_square_corners_are_met_time_optimally():
+    """Seed 001's square, no duration given (time-optimal): the tip stops at each corner instead
+    of cutting it, stays within the path tolerance, and every tendon limit holds on every sample."""
+    traj = plan(PlanRequest.from_dict({"robot": "seed001-tdcr", "path": "square", "rate": 100.0}))
+    assert traj.meta["tracking_error_max_m"] < 2e-6
+    tip_speed = np.linalg.norm(np.diff(traj.tip_planned[:, :2], axis=0), axis=1) / np.diff(traj.time)
+    for corner in ([-0.08, 0.0], [-0.08, 0.08], [0.0, 0.08]):
+        k = int(np.argmin(np.linalg.norm(traj.tip_planned[:, :2] - corner, axis=1)))
+        assert np.linalg.norm(traj.tip_planned[k, :2] - corner) < 1e-4
+        assert tip_speed[max(k - 2, 0):k + 2].min() < 0.05 * tip_speed.max()   # decelerates to rest
+    lo, _ = ROBOT.tension_bounds()
+    v = np.array([t.max_velocity for t in ROBOT.tendons])
+    assert np.all(traj.efforts >= lo - 1e-9) and np.all(np.abs(traj.velocities) <= v * (1 + 1e-6))
+
+
 def test_preload_override_is_honoured():
     traj = plan(request(limits={"min_tension": 0.5}))
     assert traj.efforts.min() >= 0.5 - 1e-9

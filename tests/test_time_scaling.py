@@ -51,3 +51,24 @@ def test_coordinates_of_very_different_ranges():
     assert law.duration > 0
     assert np.all(np.abs(law.qd[:, 0]) <= 0.01 * (1 + 1e-6))
     np.testing.assert_allclose(law.q[-1, 0], q[-1, 0], rtol=1e-9)
+
+
+def test_a_corner_is_passed_at_rest_and_never_cut():
+    """An L-shaped actuator path (a kink at s = 0.5): with the corner as a break the law stops there,
+    every sample stays within the limits and on the two straight legs (a single spline through
+    the kink would round it off)."""
+    s = np.linspace(0.0, 1.0, 41)
+    leg = np.minimum(s, 0.5)
+    q = np.column_stack([0.02 * leg, 0.02 * np.maximum(s - 0.5, 0.0)])
+    law = time_parametrize(s, q, [0.01, 0.01], [0.02, 0.02], breaks=[0.5], rate=500.0)
+    corner = int(np.argmin(np.abs(law.s - 0.5)))
+    assert np.max(np.abs(law.qd[corner])) < 2e-4 and law.s[corner] == pytest.approx(0.5, abs=1e-3)
+    assert np.all(np.abs(law.qd) <= 0.01 * (1 + 1e-6)) and np.all(np.abs(law.qdd) <= 0.02 * (1 + 1e-6))
+    # on the legs: one coordinate moves at a time
+    assert np.max(np.minimum(np.abs(law.q[:, 0] - 0.01), np.abs(law.q[:, 1]))) < 1e-9
+    with pytest.raises(ValueError, match="not a grid point"):
+        time_parametrize(s, q, [0.01, 0.01], [0.02, 0.02], breaks=[0.501])
+    # a requested duration is shared by the pieces
+    slow = time_parametrize(s, q, [0.01, 0.01], [0.02, 0.02], breaks=[0.5], duration=10.0)
+    assert slow.duration == pytest.approx(10.0, rel=1e-9)
+    assert slow.s[np.searchsorted(slow.t, 5.0)] == pytest.approx(0.5, abs=0.02)
