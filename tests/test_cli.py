@@ -52,6 +52,13 @@ def test_plan_writes_files(tmp_path):
     assert data["duration_s"] == pytest.approx(20.0)
 
 
+def test_plan_warns_when_the_tip_strays_beyond_the_path_tolerance(tmp_path):
+    coarse = crp("plan", "--path", "circle", "--model", "cc", "--waypoints", "3", "--out", str(tmp_path / "a"))
+    assert "warning: above the 2 um path tolerance" in coarse.stdout
+    data = json.loads(crp("plan", "--path", "circle", "--model", "cc", "--out", str(tmp_path / "b"), "--json").stdout)
+    assert data["tracking_error_max_m"] < 2e-6 and "warnings" not in data
+
+
 def test_validate_list_and_suite():
     names = {s["name"] for s in json.loads(crp("validate", "--list", "--json").stdout)["suites"]}
     assert "ec-model" in names

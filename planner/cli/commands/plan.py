@@ -157,4 +157,12 @@ def run(args) -> Output:
             f"  actuators ({unit}): " + ", ".join(
                 f"{n} [{lo:.4g}, {hi:.4g}]" for n, lo, hi in zip(traj.joint_names, data['actuator_min'], data['actuator_max']))
             + f"\n  wrote {files['json']}, {files['csv']}, {files['plot']}")
+    err, tol = traj.meta.get("tracking_error_max_m"), traj.meta.get("waypoints", {}).get("path_tolerance_m")
+    if err is not None:
+        text += f"\n  model-predicted tip error: max {err * 1e6:.3g} um"
+        if tol is not None and err > tol:
+            text += (f"\n  warning: above the {tol * 1e6:.3g} um path tolerance after refining the waypoints; "
+                     "more --waypoints or a smoother path bring it down")
+            data.setdefault("warnings", []).append(f"model-predicted tip error {err * 1e6:.3g} um exceeds the path "
+                                                   f"tolerance {tol * 1e6:.3g} um")
     return Output(data, text)
