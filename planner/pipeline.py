@@ -206,6 +206,7 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     timings: dict[str, float] = {}
     start = time.perf_counter()
     robot, model = load_for_request(request)
+    model.forget_warm_start()   # the same request gives the same trajectory, whatever came before
     path = build_path(request.path)
     u, points = path.sample(request.waypoints)
     factory = progress_factory or (lambda total, label: null_progress(total, label))

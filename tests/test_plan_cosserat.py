@@ -68,6 +68,15 @@ def test_square_corners_are_met_time_optimally():
     assert np.all(traj.efforts >= lo - 1e-9) and np.all(np.abs(traj.velocities) <= v * (1 + 1e-6))
 
 
+def test_the_same_request_gives_the_same_trajectory_whatever_was_planned_before():
+    """The model is cached between plans (and between service queries) with its warm-start state;
+    a plan must not depend on it: identical requests, identical checksums."""
+    first = plan(request())
+    plan(PlanRequest.from_dict({"robot": "seed001-tdcr", "path": {"preset": "diagonal"}, "waypoints": 21}))
+    again = plan(request())
+    assert again.checksum() == first.checksum()
+
+
 def test_preload_override_is_honoured():
     traj = plan(request(limits={"min_tension": 0.5}))
     assert traj.efforts.min() >= 0.5 - 1e-9

@@ -195,6 +195,11 @@ class Model(ABC):
             J[:, i] = (self.tip(up, **options) - self.tip(dn, **options)) / (up[i] - dn[i])
         return J
 
+    def forget_warm_start(self) -> None:
+        """Drop what is kept between solves to start the next one near the last (solution,
+        factorisation, active set): the next solve starts as on a fresh model, so a plan depends on
+        its request only, not on what the model solved before. Models without such state: no-op."""
+
     def rest_actuation(self) -> np.ndarray:
         """Actuation of the robot at rest (straight, tendons at preload or zero displacement)."""
         lo, hi = self.actuator_bounds()

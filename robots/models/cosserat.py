@@ -448,6 +448,11 @@ class CosseratModel(Model):
         self._sqp_lu: dict[tuple, Any] = {}      # last factorisation the inverse used, per problem
         self.problem(tuple(load_stations))
 
+    def forget_warm_start(self) -> None:
+        self._last.clear()
+        self._sqp_lu.clear()
+        self._active = None
+
     # -- problems ------------------------------------------------------------------------------
     def problem(self, stations: tuple[float, ...] = ()) -> RodProblem:
         key = tuple(sorted(set(round(s, 12) for s in stations)))

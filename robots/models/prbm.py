@@ -523,6 +523,9 @@ class WarmChainModel(Model):
             return self._last_q, self._last_lu
         return np.zeros(n), None
 
+    def forget_warm_start(self) -> None:
+        self._last_q, self._last_lu = None, None
+
     def _remember(self, out: "NewtonOutcome") -> None:
         self._last_q, self._last_lu = out.q.copy(), out.lu
 
