@@ -20,7 +20,6 @@ from collections import OrderedDict
 from typing import Callable
 
 import numpy as np
-from scipy.interpolate import CubicSpline
 
 from planner.errors import PlanningError, RequestError
 from planner.limits import ChannelLimits, displacement_limits, model_limits
@@ -33,7 +32,7 @@ from robots.errors import DescriptionError, ModelInputError
 from robots.models import get_model
 from robots.models.base import TipTarget
 from solvers.errors import InfeasibleError, SolverError
-from solvers.time_scaling import time_parametrize
+from solvers.time_scaling import piecewise_spline, time_parametrize
 
 DEFAULT_MODEL = "cosserat"
 
@@ -168,16 +167,8 @@ def _predict(law, u: np.ndarray, waypoint_tips: np.ndarray, mids: np.ndarray, mi
     evaluated at every sample's s."""
     s_all = np.concatenate([u, mids])
     order = np.argsort(s_all)
-    s_all, tips = s_all[order], np.vstack([waypoint_tips, mid_tips])[order]
-    s_eval = np.clip(law.s, 0.0, 1.0)
-    edges = [0.0, *sorted(breaks), 1.0]
-    out = np.empty((len(s_eval), tips.shape[1]))
-    for k, (a, b) in enumerate(zip(edges[:-1], edges[1:])):
-        inside = (s_all >= a - 1e-12) & (s_all <= b + 1e-12)
-        sel = (s_eval >= a) & ((s_eval < b) if k < len(edges) - 2 else (s_eval <= b))
-        if np.any(sel):
-            out[sel] = CubicSpline(s_all[inside], tips[inside], axis=0)(s_eval[sel])
-    return out
+    spline = piecewise_spline(s_all[order], np.vstack([waypoint_tips, mid_tips])[order], breaks)
+    return spline(np.clip(law.s, 0.0, 1.0))
 
 
 def _time_law(request, u, q, disp, limits, disp_limits, names, breaks=()):

@@ -145,6 +145,13 @@ class PiecewisePath:
         return out.reshape(x.shape + (self.pieces[0].dof,))
 
 
+def piecewise_spline(grid_s, values, breaks=(), lower=None, upper=None) -> "BoundedPath | PiecewisePath":
+    """Interpolant of ``values`` (M, n) at ``grid_s`` with its own splines between corners
+    ``breaks`` (grid values; C0 only across them); ``lower``/``upper`` as for :class:`BoundedPath`."""
+    pieces = _pieces(np.asarray(grid_s, dtype=float), np.asarray(values, dtype=float), breaks, lower, upper)
+    return pieces[0] if len(pieces) == 1 else PiecewisePath(pieces)
+
+
 def _pieces(grid_s: np.ndarray, aug: np.ndarray, breaks, lo_aug, hi_aug) -> list[BoundedPath]:
     """The path split at ``breaks`` (each must be a grid value), one BoundedPath per piece."""
     edges = [float(grid_s[0])]
