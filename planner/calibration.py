@@ -178,11 +178,7 @@ class Calibration:
 
     def input_effect_table(self) -> dict:
         """{effect: {parameter: value}} of the fitted input effects."""
-        table: dict = {}
-        for key, v in self.input_params.items():
-            effect, name = key.split(".", 1)
-            table.setdefault(effect, {})[name] = float(v)
-        return table
+        return InputEffects.table(self.input_params)
 
     def registration(self) -> dict:
         return {"rotation": self.rotation.tolist(), "translation_m": self.translation.tolist(),
@@ -396,7 +392,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", *, fit_names:
             cols.append(Jd)
         if inputs:   # d marker / d q = d marker / d zero_offset (the command enters as q + z)
             Jq = np.einsum("ab,nmbk->nmak", Rr, dbody[..., zero_cols])
-            cols.append(np.einsum("nmai,nik->nmak", Jq, inputs.derivatives(input_ctx, input_values(p))))
+            dU = inputs.derivatives(input_ctx, input_values(p), base=predictor.U)   # U set by predict_train
+            cols.append(np.einsum("nmai,nik->nmak", Jq, dU))
         J = np.concatenate(cols, axis=-1)                       # (N, M, 3, n_total)
         J = J[seen].reshape(-1, J.shape[-1])
         Jp = np.zeros((len(x_nom), J.shape[1]))
@@ -601,12 +598,7 @@ def load_calibrated(path: str | Path, model_options: dict | None = None) -> Cali
     params = {n: np.asarray(specs[n].nominal, dtype=float) for n in specs}
     params.update({k: np.asarray(v, dtype=float) for k, v in data["params"].items()})
     reg = data["registration"]
-    table = data.get("input_effects") or {}
-    inputs = InputEffects(list(table), model.actuation) if table else None
-    if inputs:
-        for e in inputs.effects:   # the bounds are not needed to predict: the specs only name the parameters
-            inputs.specs[e.name] = {k: None for k in table[e.name]}
-    values = {f"{e}.{k}": float(v) for e, kv in table.items() for k, v in kv.items()}
+    inputs, values = InputEffects.from_table(data.get("input_effects") or {}, model.actuation)
     return Calibration(data["model"], robot, model, params, data.get("fitted", []), np.asarray(reg["rotation"]),
                        np.asarray(reg["translation_m"]), dict(reg["marker_offset_correction_m"]), errors=data["errors"],
                        inputs=inputs, input_params=values)

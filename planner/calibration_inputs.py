@@ -48,9 +48,25 @@ class InputEffects:
     def __bool__(self) -> bool:
         return bool(self.effects)
 
-    @property
-    def names(self) -> list[str]:
-        return [e.name for e in self.effects]
+    @staticmethod
+    def table(values: dict) -> dict:
+        """``{"<effect>.<k>": v}`` -> ``{effect: {k: v}}`` (how reports and the sidecar show them)."""
+        out: dict = {}
+        for key, v in values.items():
+            effect, name = key.split(".", 1)
+            out.setdefault(effect, {})[name] = float(v)
+        return out
+
+    @classmethod
+    def from_table(cls, table: dict, actuation: str) -> tuple["InputEffects | None", dict]:
+        """The chain and its values back from a :meth:`table` (a calibration sidecar); the bounds
+        are not needed to predict, so the specs only name the parameters."""
+        if not table:
+            return None, {}
+        inputs = cls(list(table), actuation)
+        for e in inputs.effects:
+            inputs.specs[e.name] = {k: None for k in table[e.name]}
+        return inputs, {f"{e}.{k}": float(v) for e, kv in table.items() for k, v in kv.items()}
 
     def context(self, ds: Dataset, robot):
         """The effect library's sample context of ``ds`` (rows must be grouped by trial, in time order)."""
@@ -88,10 +104,11 @@ class InputEffects:
             u = e.input(u, ctx, {k: float(values[f"{e.name}.{k}"]) for k in self.specs[e.name]}, state)
         return u
 
-    def derivatives(self, ctx, values: dict) -> np.ndarray:
+    def derivatives(self, ctx, values: dict, base: np.ndarray | None = None) -> np.ndarray:
         """d actuation / d effect parameters, (N, n, k), by forward differences of the input chain
-        (cheap: no model solve; steps a millionth of each parameter's bound span)."""
-        base = self.apply(ctx, values)
+        (cheap: no model solve; steps a millionth of each parameter's bound span). ``base``: the
+        chain's output at ``values`` when the caller has it already."""
+        base = self.apply(ctx, values) if base is None else base
         keys = self.keys()
         out = np.zeros(base.shape + (len(keys),))
         for j, key in enumerate(keys):
