@@ -8,6 +8,10 @@ Errors from the service arrive as :class:`~planner.errors.PlanningError` with th
 (invalid_request, infeasible, timed_out, internal); no answer in time is ``timed_out`` too.
 TLS settings come from :class:`~planner.service.config.ZenohOptions` (or its environment
 variables ``CRP_TLS_CA``, ``CRP_TLS_CERT``, ``CRP_TLS_KEY``).
+
+Credentials (:mod:`planner.auth`, default: the files of ``$CRP_KEYS_DIR``): with the operator's
+key, commands and ``publish`` requests are signed; with the executor's public key, state messages
+that are not signed by it are dropped (counted in :attr:`StateWatcher.dropped`).
 """
 
 from __future__ import annotations
@@ -18,6 +22,7 @@ import time
 from dataclasses import dataclass
 from typing import Any, Callable
 
+from planner.auth import AuthError, Credentials, load_credentials
 from planner.errors import PlanningError, RequestError
 from planner.service import keys
 from planner.service.config import ZenohOptions, open_session
@@ -67,7 +72,8 @@ class PlanClient:
     """One zenoh session; thread-safe (zenoh sessions are)."""
 
     def __init__(self, connect: list[str] | None = None, options: ZenohOptions | None = None,
-                 timeout_s: float = 60.0) -> None:
+                 timeout_s: float = 60.0, credentials: Credentials | None = None) -> None:
+        self.credentials = credentials if credentials is not None else load_credentials()
         self.options = options or ZenohOptions.from_env(connect=list(connect or []))
         if connect and not self.options.connect:
             self.options.connect = list(connect)
@@ -111,16 +117,23 @@ class PlanClient:
         raise PlanningError(f"no planning service answered on {keys.plan_key(robot)} within {timeout_s:g} s",
                             code="timed_out")
 
-    def plan(self, request: dict, *, publish: bool = False, time_limit_s: float | None = None,
-             timeout_s: float | None = None) -> PlanReply:
-        """Plan remotely; raises PlanningError with the service's code on an error reply."""
+    def plan(self, request: dict, *, publish: bool = False, executor: str | None = None,
+             time_limit_s: float | None = None, timeout_s: float | None = None) -> PlanReply:
+        """Plan remotely; raises PlanningError with the service's code on an error reply.
+        ``publish``: the service delivers the signed plan to ``executor`` (default: the one
+        executor alive for the robot) and waits for its verdict (``reply.data["delivery"]``);
+        needs the operator's key (signed request)."""
         if not isinstance(request, dict) or not isinstance(request.get("robot"), str):
             raise RequestError("request: expected a plan request object with a 'robot' name")
         body = dict(request)
         if publish:
             body["publish"] = True
+        if executor is not None:
+            body["executor"] = executor
         if time_limit_s is not None:
             body["time_limit_s"] = time_limit_s
+        if self.credentials.operator is not None:
+            body = self.credentials.operator.sign(body)
         wait = timeout_s or ((time_limit_s or 0.0) + self.timeout_s)
         ok, data, rtt = self.query(request["robot"], json.dumps(body, allow_nan=False).encode("utf-8"), timeout_s=wait)
         if ok is None:
@@ -143,9 +156,15 @@ class PlanClient:
                 found.append(str(reply.ok.key_expr)[len(prefix):])
         return sorted(found)
 
-    def command(self, robot: str, executor_id: str, command: str, timeout_s: float = 5.0, **args: Any) -> dict:
-        """Send start/pause/resume/stop/e-stop/reset/status; the executor's JSON answer."""
-        payload = json.dumps({"command": command, **args}).encode()
+    def command(self, robot: str, executor_id: str, command: str, timeout_s: float = 5.0, *,
+                sign: bool = True, **args: Any) -> dict:
+        """Send start/pause/resume/stop/e-stop/reset/heartbeat/status, signed with the operator's
+        key when this client has one (``sign=False``: as an anonymous client would); the
+        executor's JSON answer."""
+        body = {"command": command, "robot": robot, "executor": executor_id, **args}
+        if sign and self.credentials.operator is not None:
+            body = self.credentials.operator.sign(body)
+        payload = json.dumps(body).encode()
         for reply in self.session.get(keys.executor_cmd_key(robot, executor_id), payload=payload, timeout=timeout_s):
             if reply.ok is not None:
                 return _decode(reply.ok.payload)
@@ -154,12 +173,71 @@ class PlanClient:
                             code="timed_out")
 
     def publish_trajectory(self, robot: str, envelope: dict) -> None:
+        """Put a signed envelope on the robot's trajectory key (fire and forget)."""
         self.session.put(keys.trajectory_key(robot), json.dumps(envelope, allow_nan=False).encode("utf-8"))
 
-    def watch_state(self, robot: str, executor_id: str, callback: Callable[[dict], None]):
-        """Subscribe to an executor's state; returns the subscriber (undeclare it, or close)."""
-        return self.session.declare_subscriber(keys.executor_state_key(robot, executor_id),
-                                               lambda sample: callback(_decode(sample.payload)))
+    def deliver(self, robot: str, executor_id: str, envelope: dict | bytes, timeout_s: float = 10.0) -> dict:
+        """Hand a signed envelope to one executor and return its verdict (accepted, id, checksum
+        or reason): delivery that is acknowledged."""
+        payload = envelope if isinstance(envelope, bytes) else json.dumps(envelope, allow_nan=False).encode("utf-8")
+        for reply in self.session.get(keys.executor_load_key(robot, executor_id), payload=payload, timeout=timeout_s):
+            return _decode(reply.ok.payload if reply.ok is not None else reply.err.payload)
+        raise PlanningError(f"executor {executor_id} of {robot} did not acknowledge the trajectory within "
+                            f"{timeout_s:g} s", code="delivery_failed")
+
+    def keep_alive(self, robot: str, executor_id: str, period_s: float = 0.2) -> Callable[[], None]:
+        """Send a signed heartbeat every ``period_s`` (for an executor run with
+        ``--heartbeat-timeout``); returns the function that stops it."""
+        stop = threading.Event()
+
+        def beat() -> None:
+            while not stop.wait(period_s):
+                try:
+                    self.command(robot, executor_id, "heartbeat", timeout_s=max(1.0, 2 * period_s))
+                except Exception:
+                    pass
+
+        threading.Thread(target=beat, name="crp-heartbeat", daemon=True).start()
+        return stop.set
+
+    def state_checker(self, robot: str, executor_id: str) -> Callable[[Any], dict | None]:
+        """A function payload -> state dict, or None for a message that is not this executor's
+        own (bad or missing signature with an executor key configured, wrong executor, stale,
+        or older than one already seen)."""
+        trusted = self.credentials.trusted_executors
+        last: dict[str, int] = {}
+
+        def check(payload) -> dict | None:
+            msg = _decode(payload)
+            if not isinstance(msg, dict) or msg.get("executor") != executor_id or msg.get("robot") != robot:
+                return None
+            if trusted:
+                try:
+                    trusted.verify(msg, window_s=30.0)
+                except AuthError:
+                    return None
+                boot, k = msg.get("boot"), msg.get("k")
+                if not isinstance(boot, str) or not isinstance(k, int) or k < last.get(boot, -1):
+                    return None
+                last[boot] = k
+            return msg
+
+        return check
+
+    def watch_state(self, robot: str, executor_id: str, callback: Callable[[dict], None],
+                    on_dropped: Callable[[Any], None] | None = None):
+        """Subscribe to an executor's state (only its own, signed messages when this client has
+        its public key); returns the subscriber (undeclare it, or close)."""
+        check = self.state_checker(robot, executor_id)
+
+        def on_sample(sample) -> None:
+            msg = check(sample.payload)
+            if msg is not None:
+                callback(msg)
+            elif on_dropped is not None:
+                on_dropped(sample)
+
+        return self.session.declare_subscriber(keys.executor_state_key(robot, executor_id), on_sample)
 
 
 class StateWatcher:
@@ -167,8 +245,12 @@ class StateWatcher:
 
     def __init__(self, client: PlanClient, robot: str, executor_id: str) -> None:
         self.messages: list[dict] = []
+        self.dropped = 0          # messages on the state key that were not this executor's own
         self._cond = threading.Condition()
-        self.sub = client.watch_state(robot, executor_id, self._on)
+        self.sub = client.watch_state(robot, executor_id, self._on, on_dropped=self._drop)
+
+    def _drop(self, _sample) -> None:
+        self.dropped += 1
 
     def _on(self, msg: dict) -> None:
         with self._cond:
@@ -201,7 +283,8 @@ class StateWatcher:
             pass
 
 
-def remote_plan(endpoint: str, request: dict, *, publish: bool = False, timeout_s: float = 120.0) -> PlanReply:
+def remote_plan(endpoint: str, request: dict, *, publish: bool = False, executor: str | None = None,
+                timeout_s: float = 120.0) -> PlanReply:
     """One-shot remote plan (``crp plan --remote ENDPOINT``)."""
     with PlanClient(connect=[endpoint], timeout_s=timeout_s) as client:
-        return client.plan(request, publish=publish)
+        return client.plan(request, publish=publish, executor=executor)

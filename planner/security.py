@@ -84,15 +84,18 @@ def _mac(key: bytes, envelope: Mapping[str, Any]) -> str:
 
 
 def make_envelope(trajectory: Mapping[str, Any], key: bytes | None, *, traj_id: str | None = None,
-                  issued_at: float | None = None) -> dict:
+                  issued_at: float | None = None, executor: str | None = None) -> dict:
     """Wrap a trajectory dict (``Trajectory.to_dict()``) into an envelope; signed when a key is
-    given, else unsigned (executors refuse it, and say so)."""
+    given, else unsigned (executors refuse it, and say so). ``executor``: the one executor id that
+    may play it (None: any executor of the robot); it is part of what the signature covers."""
     content = dict(trajectory)
     checksum = checksum_of(content)
     content["checksum"] = checksum
     envelope = {"format": ENVELOPE_FORMAT, "id": traj_id or uuid.uuid4().hex, "robot": content.get("robot"),
                 "issued_at": time.time() if issued_at is None else float(issued_at), "checksum": checksum,
                 "trajectory": content}
+    if executor is not None:
+        envelope["executor"] = executor
     if key is not None:
         envelope["key_id"] = key_id(key)
         envelope["signature"] = _mac(key, envelope)
@@ -108,6 +111,8 @@ def verify_envelope(envelope: Any, key: bytes) -> dict:
     for name, kind in (("id", str), ("issued_at", (int, float)), ("checksum", str), ("trajectory", dict)):
         if not isinstance(envelope.get(name), kind) or isinstance(envelope.get(name), bool):
             raise SecurityError("malformed", f"envelope: field '{name}' missing or of the wrong type")
+    if "executor" in envelope and not isinstance(envelope["executor"], str):
+        raise SecurityError("malformed", "envelope: field 'executor' must be an executor id (string)")
     signature = envelope.get("signature")
     if not signature:
         raise SecurityError("unsigned", f"trajectory {envelope['id']}: unsigned; this executor only plays "

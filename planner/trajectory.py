@@ -119,6 +119,12 @@ class Trajectory:
                        limits=data.get("limits", {}), meta=data.get("meta", {}))
         except (KeyError, TypeError, ValueError) as exc:
             raise RequestError(f"trajectory: malformed ({type(exc).__name__}: {exc})") from None
+        for key in ("positions", "efforts"):
+            arr = getattr(traj, key)
+            if arr is not None and not np.all(np.isfinite(arr)):
+                k, i = np.argwhere(~np.isfinite(arr))[0]
+                raise RequestError(f"trajectory: points[{k}].{key}[{i}] is {data['points'][k][key][i]!r}; "
+                                   "expected a finite number")
         if "checksum" in data and data["checksum"] != traj.checksum():
             raise RequestError("trajectory: checksum mismatch (the file was altered or truncated)")
         return traj

@@ -3,7 +3,6 @@ trajectories in, state out, commands, rejection on its own limits, kill -9 and r
 serial device (fake microcontroller process on a pty) that stops answering."""
 
 import json
-import secrets
 import subprocess
 import sys
 import time
@@ -11,6 +10,7 @@ import time
 import numpy as np
 import pytest
 
+from planner.auth import throwaway_keys
 from planner.client import PlanClient, StateWatcher
 from planner.execlog import read_log
 from planner.pipeline import plan
@@ -18,8 +18,8 @@ from planner.request import PlanRequest
 from planner.security import make_envelope
 from planner.service.procs import free_port, start_executor
 
-KEY_HEX = secrets.token_hex(32)
-KEY = bytes.fromhex(KEY_HEX)
+KEYS = throwaway_keys()
+KEY = KEYS.trajectory_key
 ROBOT = "seed001-tdcr"
 CIRCLE = {"robot": ROBOT, "model": "cc", "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01}, "duration": 2.0,
           "waypoints": 41}
@@ -49,10 +49,10 @@ class Rig:
         """(Re)start the executor, then connect a fresh client session to it."""
         if self.client is not None:
             self.client.close()
-        self.proc = start_executor([], listen=[self.endpoint], log=self.log, executor_id=self.id, key_hex=KEY_HEX,
+        self.proc = start_executor([], listen=[self.endpoint], log=self.log, executor_id=self.id, keys_dir=KEYS.directory,
                                    adapter=self.adapter, extra=["--state-every", "25", "--max-late", "1.0", *self.extra])
         assert self.proc.wait_stderr("ready:", 60), self.proc.stderr()
-        self.client = PlanClient(connect=[self.endpoint], timeout_s=10)
+        self.client = PlanClient(connect=[self.endpoint], timeout_s=10, credentials=KEYS.operator)
         self.watch = StateWatcher(self.client, ROBOT, self.id)
         assert self.watch.wait_for(lambda m: True, 20), "no state message from the executor"
 

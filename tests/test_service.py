@@ -2,11 +2,10 @@
 client (peers on loopback, multicast scouting off)."""
 
 import json
-import secrets
-import threading
 
 import pytest
 
+from planner.auth import Credentials, throwaway_keys
 from planner.client import PlanClient
 from planner.errors import PlanningError
 from planner.security import verify_envelope
@@ -15,17 +14,18 @@ from planner.service.config import ZenohOptions
 from planner.service.procs import free_port, start_service
 from planner.service.server import PlanService, ServiceConfig
 
-KEY = secrets.token_hex(32)
+KEYS = throwaway_keys()
+KEY = KEYS.trajectory_hex
 SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
 
 
 @pytest.fixture(scope="module")
 def service():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
-    proc = start_service([endpoint], key_hex=KEY, extra=["--time-limit", "20"])
+    proc = start_service([endpoint], keys_dir=KEYS.directory, extra=["--time-limit", "20"])
     try:
         assert proc.wait_stderr("ready:", 120), proc.stderr()
-        client = PlanClient(connect=[endpoint], timeout_s=30)
+        client = PlanClient(connect=[endpoint], timeout_s=30, credentials=KEYS.operator)
         client.wait_for_service("seed001-tdcr", 30)
         yield endpoint, client, proc
         client.close()
@@ -75,24 +75,23 @@ def test_time_limit_kills_the_worker_and_the_service_recovers(service):
     assert client.plan(SMALL).trajectory.duration > 0   # a fresh worker answers
 
 
-def test_published_plans_are_signed_and_carry_id_and_checksum(service):
-    _, client, _ = service
+def test_only_the_operator_gets_a_signed_envelope_and_may_publish(service):
+    endpoint, operator, _ = service
+    with PlanClient(connect=[endpoint], timeout_s=30, credentials=Credentials()) as anonymous:
+        reply = anonymous.plan(SMALL)
+        assert not reply.data["signed"] and reply.envelope is None     # nothing an executor would play
+        with pytest.raises(PlanningError) as err:
+            anonymous.plan(SMALL, publish=True)
+        assert err.value.code == "unauthorized" and "signed by a trusted operator" in str(err.value)
     got = []
-    event = threading.Event()
-
-    def on_sample(sample):
-        got.append(json.loads(sample.payload.to_bytes()))
-        event.set()
-
-    sub = client.session.declare_subscriber(keys.trajectory_key("seed001-tdcr"), on_sample)
+    sub = operator.session.declare_subscriber(keys.trajectory_key("seed001-tdcr"), lambda s: got.append(s))
     try:
-        reply = client.plan(SMALL, publish=True)
-        assert event.wait(10)
+        reply = operator.plan(SMALL, publish=True)        # signed: planned, but no executor is alive to take it
     finally:
         sub.undeclare()
-    env = got[0]
-    assert env["id"] == reply.id and env["checksum"] == reply.checksum
-    verify_envelope(env, bytes.fromhex(KEY))
+    assert reply.data["signed"] and not reply.data["published"]
+    assert reply.data["delivery"]["reason"] == "no_executor" and not got   # never broadcast
+    verify_envelope(reply.envelope, bytes.fromhex(KEY))
 
 
 def test_cli_plan_remote(service, tmp_path):

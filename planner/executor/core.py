@@ -38,15 +38,18 @@ from typing import Any, Callable
 
 import numpy as np
 
+from planner.auth import AuthError, ReplayGuard, Verifier
 from planner.execlog import ExecLog
+from planner.executor.intake import Checked, check_envelope
 from planner.executor.limits import ExecutorLimits, Rejected
-from planner.security import SecurityError, key_id, verify_envelope
+from planner.executor.seen import SeenIds
 from planner.trajectory import Trajectory
 from robots.adapters.base import Adapter, AdapterFault, Feedback
 
 STATE_FORMAT = "crp-executor-state/1"
 MOVING = ("running", "pausing", "resuming", "stopping")
-COMMANDS = ("start", "pause", "resume", "stop", "e-stop", "reset", "status")
+COMMANDS = ("start", "pause", "resume", "stop", "e-stop", "reset", "status", "heartbeat")
+READ_ONLY = ("status",)       # commands anyone may send; every other one needs the operator's signature
 
 
 def _clean(a) -> list | None:
@@ -133,7 +136,9 @@ class Executor:
                  ramp_s: float | None = None, max_age_s: float = 300.0, max_clock_skew_s: float = 60.0,
                  max_late_s: float = 0.05, sync_interval_s: float = 0.1, closed_loop: bool = False,
                  correction_every: int = 10, correction_gain: float = 0.5, spin_s: float = 0.0002,
-                 allow_unsigned: bool = False, realtime: bool = True, rt_priority: int | None = None) -> None:
+                 allow_unsigned: bool = False, realtime: bool = True, rt_priority: int | None = None,
+                 operators: Verifier | None = None, anonymous_estop: bool = False, command_window_s: float = 30.0,
+                 heartbeat_timeout_s: float = 0.0, idle_rate_hz: float = 50.0) -> None:
         if rate_hz <= 0 or rate_hz > 20000:
             raise ValueError(f"control rate {rate_hz} Hz: expected (0, 20000] Hz")
         self.robot = robot
@@ -143,7 +148,18 @@ class Executor:
         self.id = executor_id or uuid.uuid4().hex[:12]
         self.rate_hz = float(rate_hz)
         self.period = 1.0 / self.rate_hz
-        self.publish = publish or (lambda msg: None)
+        self.publish = publish          # None until a transport is attached: events wait in _early
+        self._early: list[dict] = []
+        self.boot = uuid.uuid4().hex[:12]   # tells a client this run's state messages from a previous run's
+        self.operators = operators or Verifier("operator")
+        self.anonymous_estop = bool(anonymous_estop)
+        self.replay = ReplayGuard(command_window_s)
+        self.command_window_s = float(command_window_s)
+        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
+        self.idle_period = 1.0 / max(1.0, min(float(idle_rate_hz), float(rate_hz)))
+        self._last_heartbeat = 0.0
+        self._link_event: tuple[str, str] | None = None
+        self._wake = threading.Event()
         self.state_every = max(1, int(state_every))
         self.idle_log_every = max(1, int(idle_log_every))
         self.ramp_min_s = 0.05 if ramp_s is None else float(ramp_s)
@@ -157,6 +173,7 @@ class Executor:
         self.realtime = realtime
         self.rt_priority = rt_priority
         self.log = ExecLog(log_path, sync_interval_s=sync_interval_s)
+        self.seen = SeenIds(str(log_path) + ".ids", horizon_s=max_age_s + max_clock_skew_s)
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closing = threading.Event()
@@ -216,32 +233,45 @@ class Executor:
 
     # -- public API (any thread) -------------------------------------------------------------
     def submit(self, envelope: Any) -> dict:
-        """Authenticate and validate a trajectory envelope, then hand it to the loop. Returns the
-        verdict ({"accepted": bool, "reason", "message", "id"}); rejections are logged and
-        published on the state topic."""
-        traj_id = envelope.get("id") if isinstance(envelope, dict) else None
+        """Authenticate and validate a parsed envelope here, then :meth:`accept` it (in-process
+        callers; the zenoh node runs the same check in its intake process)."""
         try:
+            checked = check_envelope(envelope, self.key, self.limits, allow_unsigned=self.allow_unsigned)
+        except Rejected as exc:
+            traj_id = envelope.get("id") if isinstance(envelope, dict) else None
+            return self.reject({"accepted": False, "id": traj_id, "reason": exc.reason, "message": str(exc),
+                                "key_id": envelope.get("key_id") if isinstance(envelope, dict) else None})
+        return self.accept(checked)
+
+    def reject(self, verdict: dict) -> dict:
+        """Log and publish a refused trajectory (``verdict`` from the intake)."""
+        verdict = {"accepted": False, **verdict}
+        self.log.append("rejected", urgent=True, **verdict)
+        self._event("rejected", **verdict)
+        return verdict
+
+    def accept(self, checked: Checked) -> dict:
+        """Checks that need this executor's state (target, replay, age, busy), then hand the
+        authenticated, validated trajectory to the loop. Returns the verdict."""
+        header = checked.header
+        traj_id = header.get("id")
+        try:
+            target = header.get("executor")
+            if target is not None and target != self.id:
+                raise Rejected("wrong_target", f"trajectory {traj_id} is signed for executor {target!r}, "
+                                               f"this is {self.id!r}")
+            if self.key is not None or "issued_at" in header:
+                self._check_age(header)
+            if traj_id is not None and self.key is not None and not self.seen.claim(traj_id, header.get("issued_at")):
+                raise Rejected("replay", f"trajectory {traj_id} was already received: ids are played once "
+                                         "(a replayed message, or publish it again under a new id)")
             if self.mode in MOVING:
                 raise Rejected("busy", f"executor is {self.mode} trajectory "
                                        f"{self.playback.envelope.get('id') if self.playback else '?'}; stop it first")
-            if self.key is None:
-                if not self.allow_unsigned:
-                    raise Rejected("unsigned", "executor has no trajectory key; it refuses every trajectory")
-                data = envelope.get("trajectory") if isinstance(envelope, dict) and "trajectory" in envelope else envelope
-            else:
-                try:
-                    data = verify_envelope(envelope, self.key)
-                except SecurityError as exc:
-                    raise Rejected(exc.reason, str(exc)) from None
-            if isinstance(envelope, dict) and "issued_at" in envelope:
-                self._check_age(envelope)
-            traj = self.limits.validate(data)
-            playback = self._playback_for(traj, envelope if isinstance(envelope, dict) else {})
+            playback = self._playback_for(checked.traj, header)
         except Rejected as exc:
-            verdict = {"accepted": False, "id": traj_id, "reason": exc.reason, "message": str(exc)}
-            self.log.append("rejected", urgent=True, **verdict)
-            self._event("rejected", **verdict)
-            return verdict
+            return self.reject({"id": traj_id, "reason": exc.reason, "message": str(exc),
+                                "key_id": header.get("key_id")})
         future = self._enqueue("load", playback=playback)
         if not self.realtime:
             return {"accepted": True, "id": traj_id, "pending": True}
@@ -249,6 +279,62 @@ class Executor:
             return future.result(timeout=5.0)
         except Exception as exc:
             return {"accepted": False, "id": traj_id, "reason": "internal", "message": str(exc)}
+
+    def authorize(self, message: Any) -> tuple[str, dict, str]:
+        """A command message from the network -> (command, args, who). Anything but ``status``
+        (and ``e-stop`` with ``anonymous_estop``) must be signed by a trusted operator key, for
+        this robot and executor, fresh and not seen before; else AuthError."""
+        if not isinstance(message, dict):
+            raise AuthError("malformed", f"command: expected a JSON object, got {type(message).__name__}")
+        name = message.get("command")
+        if name not in COMMANDS:
+            raise AuthError("malformed", f"command: got {name!r}; allowed: {', '.join(COMMANDS)}")
+        args = {k: v for k, v in message.items() if k not in ("command", "auth", "robot", "executor")}
+        if args:
+            raise AuthError("malformed", f"command {name}: unknown field '{sorted(args)[0]}'")
+        if message.get("auth") is None and (name in READ_ONLY or (name == "e-stop" and self.anonymous_estop)):
+            return name, {}, "anonymous"
+        who = self.operators.verify(message, window_s=self.command_window_s, guard=self.replay,
+                                    expect={"robot": self.robot.name, "executor": self.id})
+        return name, {}, who
+
+    def command_message(self, message: Any) -> Future:
+        """The network's way in: :meth:`authorize`, then :meth:`command`. A refusal is logged
+        (naming the credential, or its absence) and answered without touching the loop."""
+        try:
+            name, args, who = self.authorize(message)
+        except AuthError as exc:
+            auth = message.get("auth") if isinstance(message, dict) else None
+            who = auth.get("key_id") if isinstance(auth, dict) and isinstance(auth.get("key_id"), str) else "anonymous"
+            name = message.get("command") if isinstance(message, dict) else None
+            answer = {"ok": False, "command": name if isinstance(name, str) else None, "mode": self.mode,
+                      "reason": exc.reason, "message": str(exc), "by": who[:16]}
+            self._audit_refusal(answer)
+            f: Future = Future()
+            f.set_result(answer)
+            return f
+        return self.command(name, by=who, **args)
+
+    _refusals = (0.0, 0)
+
+    def _audit_refusal(self, answer: dict) -> None:
+        """Log refused commands, at most 20 per second (a flood must not fill the disk)."""
+        now = time.monotonic()
+        start, n = self._refusals
+        if now - start > 1.0:
+            if n > 20:
+                self.log.append("note", message=f"{n - 20} more refused commands in the last second were not logged")
+            start, n = now, 0
+        n += 1
+        self._refusals = (start, n)
+        if n <= 20:
+            self.log.append("refused", urgent=True, **answer)
+
+    def link_event(self, kind: str, message: str) -> None:
+        """The transport reports ``lost`` or ``restored`` (any thread). Losing the link while
+        moving is a safe hold (deadman): nobody could e-stop a robot they cannot reach."""
+        self._link_event = (kind, message)
+        self._wake.set()
 
     def command(self, name: str, **args: Any) -> Future:
         """Queue a command for the control loop; the Future resolves with its answer."""
@@ -264,7 +350,8 @@ class Executor:
     def state(self, event: dict | None = None) -> dict:
         pb = self.playback or self.loaded
         fb = self.last_feedback
-        return {"format": STATE_FORMAT, "executor": self.id, "robot": self.robot.name, "k": self.k, "t": time.time(),
+        return {"format": STATE_FORMAT, "executor": self.id, "robot": self.robot.name, "boot": self.boot, "k": self.k,
+                "t": time.time(),
                 "mode": self.mode, "rate_hz": self.rate_hz,
                 "trajectory": None if pb is None else {"id": pb.envelope.get("id"), "checksum": pb.checksum,
                                                        "duration_s": pb.traj.duration, "approach_s": pb.approach_s},
@@ -294,22 +381,37 @@ class Executor:
             except (AttributeError, OSError) as exc:
                 self.log.append("note", message=f"real-time priority refused ({exc}); running at normal priority")
         period = self.period
-        next_t = time.perf_counter()
+        next_t = last_done = time.perf_counter()
         while not self._closing.is_set():
+            if self.mode not in MOVING:
+                # holding: tick at the idle rate (keeps the drive's watchdog fed, costs little CPU),
+                # at once when a command or a link event arrives
+                self._wake.wait(self.idle_period)
+                self._wake.clear()
+                self._guarded_tick(0.0)
+                next_t = last_done = time.perf_counter()
+                continue
             next_t += period
             remaining = next_t - time.perf_counter()
             if remaining > self.spin_s:
                 time.sleep(remaining - self.spin_s)
             while time.perf_counter() < next_t:
                 pass
-            late = time.perf_counter() - next_t
-            try:
-                self.tick(late)
-            except Exception as exc:  # a bug in the loop must still end in a safe hold
-                self._enter_fault("internal", f"{type(exc).__name__}: {exc} "
-                                              f"({traceback.extract_tb(exc.__traceback__)[-1].lineno})")
+            now = time.perf_counter()
+            # lateness against the schedule, and against the end of the last completed tick: a
+            # tick that stalled inside itself (GIL held elsewhere, a slow adapter) is never erased
+            late = max(now - next_t, now - last_done - period)
+            self._guarded_tick(late)
+            last_done = time.perf_counter()
             if late > 4 * period:
-                next_t = time.perf_counter()  # re-anchor: never burst to catch up
+                next_t = last_done  # re-anchor after it was reported: never burst to catch up
+
+    def _guarded_tick(self, late: float) -> None:
+        try:
+            self.tick(late)
+        except Exception as exc:  # a bug in the loop must still end in a safe hold
+            self._enter_fault("internal", f"{type(exc).__name__}: {exc} "
+                                          f"({traceback.extract_tb(exc.__traceback__)[-1].lineno})")
 
     def run_offline(self, until: Callable[["Executor"], bool], max_ticks: int = 10_000_000) -> int:
         """Tick on a virtual clock as fast as possible until ``until(self)`` (tests, digital twin)."""
@@ -327,6 +429,15 @@ class Executor:
             self._estop_requested = False
             if self.mode != "fault":
                 self._enter_fault("e-stop", "emergency stop commanded")
+        if self._link_event is not None:
+            (kind, message), self._link_event = self._link_event, None
+            self.log.append("link", urgent=True, link=kind, message=message, mode=self.mode)
+            if kind == "lost" and self.mode in MOVING:
+                self._enter_fault("link", f"link lost while {self.mode}: {message}; holding (deadman)")
+        if (self.heartbeat_timeout_s > 0 and self.mode in MOVING
+                and self.clock() - self._last_heartbeat > self.heartbeat_timeout_s):
+            self._enter_fault("deadman", f"no operator heartbeat for {self.clock() - self._last_heartbeat:.2f} s "
+                                         f"(limit {self.heartbeat_timeout_s:g} s) while {self.mode}; holding")
         if self.mode == "fault":
             if self.k % self.idle_log_every == 0:
                 self._publish_state()
@@ -462,12 +573,27 @@ class Executor:
     def _event(self, kind: str, **fields: Any) -> None:
         event = {"type": kind, **fields}
         self.last_event = event
+        if self.publish is None:
+            self._early.append(self.state(event))   # e.g. 'recovered': sent once a transport is attached
+            return
         try:
             self.publish(self.state(event))
         except Exception:
             pass
 
+    def attach(self, publish: Callable[[dict], None]) -> None:
+        """Attach the transport's publisher and send the events produced before it existed."""
+        self.publish = publish
+        early, self._early = self._early, []
+        for message in early:
+            try:
+                publish(message)
+            except Exception:
+                pass
+
     def _publish_state(self) -> None:
+        if self.publish is None:
+            return
         try:
             self.publish(self.state())
         except Exception:
@@ -510,6 +636,7 @@ class Executor:
     def _enqueue(self, name: str, **args: Any) -> Future:
         future: Future = Future()
         self._commands.put((name, args, future))
+        self._wake.set()
         return future
 
     def _drain_commands(self) -> None:
@@ -518,13 +645,14 @@ class Executor:
                 name, args, future = self._commands.get_nowait()
             except queue.Empty:
                 return
+            by = args.pop("by", "local")
             try:
                 answer = self._apply(name, args)
             except Exception as exc:
                 answer = {"ok": False, "message": f"{type(exc).__name__}: {exc}"}
             answer = {"command": name, "mode": self.mode, **answer}
-            if name not in ("status", "load"):
-                self.log.append("cmd", urgent=True, command=name, answer=answer)
+            if name not in ("status", "load", "heartbeat"):
+                self.log.append("cmd", urgent=True, command=name, by=by, answer=answer)
             future.set_result(answer)
 
     def _apply(self, name: str, args: dict) -> dict:
@@ -547,6 +675,9 @@ class Executor:
                 self._set_mode("ready")
             self._event("accepted", **info)
             return {"accepted": True, **info}
+        if name == "heartbeat":
+            self._last_heartbeat = self.clock()
+            return {"ok": True}
         if name == "e-stop":
             if mode != "fault":
                 self._enter_fault("e-stop", "emergency stop commanded")
@@ -587,6 +718,7 @@ class Executor:
             accel = np.where(np.isfinite(self.limits.accel), self.limits.accel, np.inf)
             self.ramp_s = float(max(self.ramp_min_s, np.max(2.0 * vpeak / accel)))
             self._model = self._tracking_model(pb.traj) if self.closed_loop else None
+            self._last_heartbeat = self.clock()     # starting counts as the operator being there
             self._set_mode("running")
             return {"ok": True, "message": f"playing {pb.envelope.get('id')} ({pb.approach_s:.3g} s approach, "
                                            f"{pb.traj.duration:.3g} s trajectory)"}
@@ -632,7 +764,7 @@ class Executor:
     def _playback_for(self, traj: Trajectory, envelope: dict) -> Playback:
         tip = traj.tip_planned if traj.tip_planned is not None else np.full((traj.time.size, 3), np.nan)
         return Playback(traj, envelope, traj.time.copy(), np.asarray(traj.commanded, dtype=float).copy(), 0.0, tip,
-                        checksum=traj.checksum())
+                        checksum=envelope.get("checksum") or traj.checksum())
 
     def _with_approach(self, pb: Playback) -> Playback:
         t_ap, q_ap = approach_move(self.hold, pb.traj.commanded[0], self.limits)
@@ -674,7 +806,5 @@ class Executor:
             self.adapter.close()
             self.log.append("shutdown", mode=self.mode, setpoint=_clean(self.setpoint))
             self.log.close()
+            self.seen.close()
 
-
-def key_summary(key: bytes | None) -> str:
-    return f"key {key_id(key)}" if key else "no key"

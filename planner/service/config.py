@@ -18,6 +18,7 @@ from typing import Mapping
 from planner.errors import RequestError
 
 MODES = ("peer", "router", "client")
+DEFAULT_ROUTER_LISTEN = "tcp/127.0.0.1:7447"   # loopback: a router without --listen is not on the network
 AUTO = "auto"  # client when only connecting (peers behind a router are not routed to each other), else peer
 
 
@@ -81,6 +82,10 @@ class ZenohOptions:
         conf.insert_json5("mode", json.dumps(self.mode))
         if self.listen:
             conf.insert_json5("listen/endpoints", json.dumps(self.listen))
+        elif self.mode == "router" and not self.config_file:
+            # zenoh's own default is tcp/[::]:7447, in plaintext on every interface: a router
+            # listens on the network only when told to
+            conf.insert_json5("listen/endpoints", json.dumps([DEFAULT_ROUTER_LISTEN]))
         elif self.mode != "router":
             conf.insert_json5("listen/endpoints", json.dumps([]))
         if self.connect:

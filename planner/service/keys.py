@@ -38,3 +38,12 @@ def executor_state_key(robot: str, executor_id: str) -> str:
 
 def executor_cmd_key(robot: str, executor_id: str) -> str:
     return executor_key(robot, executor_id) + "/cmd"
+
+
+def executor_load_key(robot: str, executor_id: str) -> str:
+    """Acknowledged delivery of one signed trajectory to one executor (a query it answers)."""
+    return executor_key(robot, executor_id) + "/load"
+
+
+def executors_selector(robot: str) -> str:
+    return f"{PREFIX}/{check_chunk(robot)}/executor/*"

@@ -9,12 +9,12 @@ from when the request arrived, queueing included, so every request is answered w
 
 from __future__ import annotations
 
+import collections
 import multiprocessing as mp
-import queue
 import threading
 import time
 import traceback
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Callable
 
 
@@ -88,6 +88,18 @@ class Job:
     done: Callable[[dict, dict], None]  # (result, timing)
     received: float
     fn: Callable[[Any], dict] = plan_job
+    client: str = "anonymous"   # fairness: queued jobs are taken round-robin over clients
+    _answered: bool = False
+    _lock: threading.Lock = field(default_factory=threading.Lock)
+
+    def answer(self, result: dict, timing: dict) -> bool:
+        """Call ``done`` once: the deadline watchdog and the worker may both try."""
+        with self._lock:
+            if self._answered:
+                return False
+            self._answered = True
+        self.done(result, timing)
+        return True
 
 
 class _Slot(threading.Thread):
@@ -126,7 +138,7 @@ class _Slot(threading.Thread):
             self.pool._startup_errors.append(str(exc))
         self.pool._ready.release()
         while True:
-            job = self.pool._jobs.get()
+            job = self.pool._take()
             if job is None:
                 break
             self.pool._active += 1
@@ -146,7 +158,7 @@ class _Slot(threading.Thread):
         timing = {"queue_s": started - job.received}
         remaining = job.deadline - started
         if remaining <= 0:
-            job.done(_error("timed_out", f"request waited {timing['queue_s']:.2f} s in the queue, beyond its "
+            job.answer(_error("timed_out", f"request waited {timing['queue_s']:.2f} s in the queue, beyond its "
                                          f"time limit; the service is busy"), timing)
             return
         try:
@@ -171,7 +183,7 @@ class _Slot(threading.Thread):
         except Exception as exc:
             result = _error("internal", f"{type(exc).__name__}: {exc}")
         timing["worker_s"] = time.monotonic() - started
-        job.done(result, timing)
+        job.answer(result, timing)
 
     def _restart_soon(self) -> None:
         try:
@@ -181,8 +193,11 @@ class _Slot(threading.Thread):
 
 
 class WorkerPool:
-    """``size`` worker processes; :meth:`submit` never blocks (the queue is bounded by
-    ``max_pending``: beyond it a job is answered ``timed_out`` at once)."""
+    """``size`` worker processes; :meth:`submit` never blocks (at most ``max_pending`` queued:
+    beyond it a job is answered ``timed_out`` at once). Queued jobs are taken round-robin over
+    clients, so one client's long requests cannot hold back another's, and a queued job whose
+    deadline passes is answered ``timed_out`` at that moment by a watchdog, not when a worker
+    frees up."""
 
     def __init__(self, size: int = 1, *, warm: bool = True, max_pending: int = 256,
                  start_timeout_s: float = 120.0) -> None:
@@ -190,13 +205,19 @@ class WorkerPool:
         self.warm = warm
         self.max_pending = max_pending
         self.start_timeout_s = start_timeout_s
-        self._jobs: queue.Queue = queue.Queue()
+        self._queues: dict[str, collections.deque] = {}
+        self._order: collections.deque = collections.deque()   # clients with queued jobs, next first
+        self._cond = threading.Condition()
+        self._closing = False
         self._ready = threading.Semaphore(0)
         self._startup_errors: list[str] = []
         self._active = 0
+        self.expired = 0
         self._slots = [_Slot(self, i) for i in range(self.size)]
         for slot in self._slots:
             slot.start()
+        self._watchdog = threading.Thread(target=self._expire_loop, name="plan-deadlines", daemon=True)
+        self._watchdog.start()
 
     def wait_ready(self) -> None:
         for _ in self._slots:
@@ -206,21 +227,77 @@ class WorkerPool:
 
     @property
     def pending(self) -> int:
-        return self._jobs.qsize()
+        with self._cond:
+            return sum(len(q) for q in self._queues.values())
 
     def submit(self, job: Job) -> None:
-        if self._jobs.qsize() >= self.max_pending:
-            job.done(_error("timed_out", f"service busy: {self._jobs.qsize()} requests queued "
-                                         f"(limit {self.max_pending}); retry later"), {"queue_s": 0.0})
-            return
-        self._jobs.put(job)
+        with self._cond:
+            pending = sum(len(q) for q in self._queues.values())
+            if pending < self.max_pending:
+                queue_ = self._queues.setdefault(job.client, collections.deque())
+                if not queue_:
+                    self._order.append(job.client)
+                queue_.append(job)
+                self._cond.notify_all()
+                return
+        job.answer(_error("timed_out", f"service busy: {pending} requests queued (limit {self.max_pending}); "
+                                       "retry later"), {"queue_s": 0.0})
+
+    def _take(self) -> Job | None:
+        """The next job, round-robin over clients (blocks; None when closing)."""
+        with self._cond:
+            while True:
+                if self._closing:
+                    return None
+                while self._order:
+                    client = self._order.popleft()
+                    queue_ = self._queues.get(client)
+                    if not queue_:
+                        continue
+                    job = queue_.popleft()
+                    if queue_:
+                        self._order.append(client)
+                    else:
+                        del self._queues[client]
+                    return job
+                self._cond.wait()
+
+    def _expire_loop(self) -> None:
+        while True:
+            expired = []
+            with self._cond:
+                if self._closing:
+                    return
+                now = time.monotonic()
+                next_deadline = now + 1.0
+                for client, queue_ in list(self._queues.items()):
+                    keep = collections.deque()
+                    for job in queue_:
+                        if job.deadline <= now:
+                            expired.append(job)
+                        else:
+                            keep.append(job)
+                            next_deadline = min(next_deadline, job.deadline)
+                    if keep:
+                        self._queues[client] = keep
+                    else:
+                        del self._queues[client]
+                if not expired:
+                    self._cond.wait(max(0.001, next_deadline - now))
+            for job in expired:
+                self.expired += 1
+                waited = time.monotonic() - job.received
+                job.answer(_error("timed_out", f"request waited {waited:.2f} s in the queue and reached its time "
+                                               f"limit of {job.deadline - job.received:.3g} s; the service is busy"),
+                           {"queue_s": waited})
 
     def close(self) -> None:
-        for _ in self._slots:
-            self._jobs.put(None)
+        with self._cond:
+            self._closing = True
+            self._cond.notify_all()
         for slot in self._slots:
             slot.join(timeout=10)
 
     def stats(self) -> dict:
         return {"workers": self.size, "pending": self.pending, "active": self._active,
-                "restarts": sum(s.restarts for s in self._slots)}
+                "restarts": sum(s.restarts for s in self._slots), "expired_in_queue": self.expired}

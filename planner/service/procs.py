@@ -85,22 +85,38 @@ class Proc:
 
 
 def start_service(endpoints: list[str], *, connect: list[str] | None = None, robots=("seed001-tdcr",), workers: int = 1,
-                  key_hex: str | None = None, extra: list[str] | None = None, mode: str = "auto") -> Proc:
+                  key_hex: str | None = None, extra: list[str] | None = None, mode: str = "auto",
+                  keys_dir: str | None = None) -> Proc:
     args = crp_command() + ["serve", "--robot", *robots, "--workers", str(workers), "--mode", mode, "--no-multicast"]
     for e in endpoints:
         args += ["--listen", e]
     for e in connect or []:
         args += ["--connect", e]
     env = {"CRP_TRAJECTORY_KEY": key_hex} if key_hex else {}
+    if keys_dir:
+        env["CRP_KEYS_DIR"] = keys_dir
     return Proc(args + list(extra or []), env=env, name="serve")
 
 
-def start_executor(connect: list[str], *, log: str, executor_id: str, key_hex: str, robot: str = "seed001-tdcr",
-                   adapter: str = "sim", extra: list[str] | None = None, listen: list[str] | None = None) -> Proc:
+def start_executor(connect: list[str], *, log: str, executor_id: str, key_hex: str | None = None,
+                   robot: str = "seed001-tdcr", adapter: str = "sim", extra: list[str] | None = None,
+                   listen: list[str] | None = None, keys_dir: str | None = None) -> Proc:
+    """``crp execute``; its keys from ``keys_dir`` (``crp keys init``), the trajectory key from
+    ``key_hex`` when given."""
     args = crp_command() + ["execute", "--robot", robot, "--adapter", adapter, "--id", executor_id, "--log", log,
                             "--no-multicast"]
     for e in connect:
         args += ["--connect", e]
     for e in listen or []:
         args += ["--listen", e]
-    return Proc(args + list(extra or []), env={"CRP_TRAJECTORY_KEY": key_hex}, name="execute")
+    env = {"CRP_TRAJECTORY_KEY": key_hex} if key_hex else {}
+    if keys_dir:
+        env["CRP_KEYS_DIR"] = keys_dir
+        if not key_hex:
+            env["CRP_TRAJECTORY_KEY_FILE"] = str(Path(keys_dir) / "trajectory.key")
+    return Proc(args + list(extra or []), env=env, name="execute")
+
+
+def start_router(endpoint: str) -> Proc:
+    """A plain zenoh router process (``python -m planner.service.router``)."""
+    return Proc([sys.executable, "-m", "planner.service.router", "--listen", endpoint], name="router")

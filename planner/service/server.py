@@ -1,16 +1,19 @@
 """The planning service: a zenoh queryable ``crp/@v1/<robot>/plan`` per served robot.
 
 A query's payload is a JSON plan request (``crp-plan-request/1``, see planner/request.py) plus
-two service fields: ``publish`` (bool: also publish the plan on ``crp/@v1/<robot>/trajectory``
-as a signed envelope) and ``time_limit_s`` (at most the service's ``--max-time-limit``). The reply
-is ``crp-plan-reply/1`` JSON: on success ``{"ok": true, "id", "checksum", "trajectory",
-"published", "timing", "solver"}``; otherwise an error reply (``reply_err``) ``{"ok": false,
-"error": {"code", "message", "details"}}`` with code invalid_request, infeasible, timed_out or
-internal. Every query gets exactly one reply, whatever its payload (the zenoh callback catches
-everything: a query whose handler raises would get no reply at all).
+service fields: ``publish`` (bool: deliver the signed plan to an executor and wait for its
+verdict), ``executor`` (which one; default the one alive for the robot), ``time_limit_s`` (at
+most ``--max-time-limit``, counted from receipt, queueing included) and ``auth`` (the operator's
+signature, :mod:`planner.auth`; required for ``publish``, and the only way to get the signed
+envelope back). The reply is ``crp-plan-reply/1`` JSON: on success ``{"ok": true, "id",
+"checksum", "signed", "published", "delivery", "trajectory", "timing", "solver"}``; otherwise an
+error reply (``reply_err``) ``{"ok": false, "error": {"code", "message", "details"}}`` with code
+invalid_request, unauthorized, too_large, infeasible, timed_out or internal. Every query gets
+exactly one reply, whatever its payload (the zenoh callback catches everything: a query whose
+handler raises would get no reply at all).
 
-Cheap checks (size, JSON, request fields, robot) run on the zenoh callback thread; planning runs
-in the :class:`~planner.service.pool.WorkerPool`.
+Cheap checks (size, JSON, signature, request fields, robot) run on the zenoh callback thread;
+planning runs in the :class:`~planner.service.pool.WorkerPool`.
 """
 
 from __future__ import annotations
@@ -24,6 +27,7 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
+from planner.auth import AuthError, ReplayGuard, Verifier
 from planner.errors import PlanningError, RequestError
 from planner.request import PlanRequest
 from planner.security import key_id, make_envelope
@@ -32,7 +36,8 @@ from planner.service.config import ZenohOptions, close_quietly, open_session
 from planner.service.pool import Job, WorkerPool
 
 REPLY_FORMAT = "crp-plan-reply/1"
-SERVICE_FIELDS = ("publish", "time_limit_s")
+SERVICE_FIELDS = ("publish", "time_limit_s", "executor", "auth")
+BYTES_PER_SAMPLE = 700   # a 4-tendon sample in crp-trajectory/1 JSON with its predicted tip: ~ 500-600 bytes
 
 
 def _reject_constant(name: str):
@@ -60,8 +65,16 @@ class ServiceConfig:
     max_payload_bytes: int = 1 << 20
     max_pending: int = 256
     key: bytes | None = None
+    operators: Verifier = field(default_factory=lambda: Verifier("operator"))  # who may have plans published
+    max_reply_bytes: int = 32 << 20
+    delivery_timeout_s: float = 10.0
     zenoh: ZenohOptions = field(default_factory=ZenohOptions)
     service_id: str = field(default_factory=lambda: uuid.uuid4().hex[:12])
+
+
+def _too_large(rate: float, duration: float, size: float, limit: int) -> str:
+    return (f"reply would be {size / 1e6:.1f} MB ({rate:g} Hz x {duration:g} s = {int(rate * duration) + 1} samples), "
+            f"limit {limit / 1e6:.1f} MB (--max-reply): lower the rate or the duration, or split the path")
 
 
 class PlanService:
@@ -77,12 +90,13 @@ class PlanService:
             robot = load_robot(source)  # DescriptionError: a clear CLI error
             keys.check_chunk(robot.name)
             self.robots[robot.name] = str(source)
-        self.counts: dict[str, int] = {"ok": 0, "invalid_request": 0, "infeasible": 0, "timed_out": 0, "internal": 0}
+        self.counts: dict[str, int] = {"ok": 0, "invalid_request": 0, "unauthorized": 0, "too_large": 0,
+                                       "infeasible": 0, "timed_out": 0, "delivery_failed": 0, "internal": 0}
+        self.replay = ReplayGuard()
         self._lock = threading.Lock()
         self.pool = WorkerPool(config.workers, max_pending=config.max_pending)
         self.session = None
         self._queryables = []
-        self._publishers: dict[str, Any] = {}
         self._tokens = []
         self.started = time.time()
 
@@ -90,7 +104,6 @@ class PlanService:
         self.pool.wait_ready()
         self.session = open_session(self.config.zenoh)
         for name in self.robots:
-            self._publishers[name] = self.session.declare_publisher(keys.trajectory_key(name))
             self._queryables.append(self.session.declare_queryable(
                 keys.plan_key(name), lambda q, robot=name: self._on_query(q, robot)))
             self._tokens.append(self.session.liveliness().declare_token(
@@ -145,23 +158,42 @@ class PlanService:
         except (UnicodeDecodeError, ValueError, RecursionError) as exc:
             return self._reply_error(query, "invalid_request", f"payload: not valid JSON ({str(exc)[:200]})")
         try:
-            request, publish, time_limit = self.parse(data, robot)
+            request, service = self.parse(data, robot)
         except PlanningError as exc:
             return self._reply_error(query, exc.code, str(exc), exc.details)
         job_request = request.to_dict()
         job_request["robot"] = self.robots[request.robot]
-        self.pool.submit(Job(job_request, received + time_limit,
-                             lambda result, timing: self._finish(query, robot, result, timing, publish, received),
-                             received))
+        self.pool.submit(Job(job_request, received + service["time_limit_s"],
+                             lambda result, timing: self._finish(query, robot, result, timing, service, received),
+                             received, client=service["client"]))
 
-    def parse(self, data: Any, robot: str) -> tuple[PlanRequest, bool, float]:
-        """Service fields + a validated request for ``robot`` (RequestError on anything wrong)."""
+    def parse(self, data: Any, robot: str) -> tuple[PlanRequest, dict]:
+        """A validated request for ``robot`` and the service fields (publish, executor,
+        time_limit_s, who signed it); PlanningError on anything wrong, ``unauthorized`` for a
+        publish request without a trusted operator's signature."""
         if not isinstance(data, dict):
             raise RequestError(f"request: expected a JSON object, got {type(data).__name__}")
+        signer = None
+        if data.get("auth") is not None or data.get("publish") is True:
+            try:
+                signer = self.config.operators.verify(data, guard=self.replay, expect={"robot": robot})
+            except AuthError as exc:
+                if data.get("publish") is True:
+                    raise PlanningError(f"publish: refused ({exc.reason}): {exc}; only requests signed by a trusted "
+                                        "operator key are published", code="unauthorized",
+                                        details={"reason": exc.reason}) from None
+                raise PlanningError(f"auth: {exc}", code="unauthorized", details={"reason": exc.reason}) from None
         data = dict(data)
+        data.pop("auth", None)
         publish = data.pop("publish", False)
         if not isinstance(publish, bool):
             raise RequestError(f"publish: got {publish!r}, expected true or false")
+        executor = data.pop("executor", None)
+        if executor is not None:
+            try:
+                keys.check_chunk(executor, "executor")
+            except ValueError as exc:
+                raise RequestError(f"executor: {exc}") from None
         time_limit = data.pop("time_limit_s", self.config.time_limit_s)
         if (not isinstance(time_limit, (int, float)) or isinstance(time_limit, bool) or not math.isfinite(time_limit)
                 or not 0 < time_limit <= self.config.max_time_limit_s):
@@ -171,28 +203,42 @@ class PlanService:
         if request.robot != robot:
             raise RequestError(f"robot: got {request.robot!r} on the key of '{robot}' "
                                f"({keys.plan_key(robot)}); send it to {keys.PREFIX}/<robot>/plan")
-        return request, publish, float(time_limit)
+        if request.duration is not None:
+            estimate = (request.rate * request.duration + 1) * BYTES_PER_SAMPLE
+            if estimate > self.config.max_reply_bytes:
+                raise PlanningError(_too_large(request.rate, request.duration, estimate, self.config.max_reply_bytes),
+                                    code="too_large")
+        return request, {"publish": publish, "executor": executor, "time_limit_s": float(time_limit),
+                         "signer": signer, "client": signer or "anonymous"}
 
-    def _finish(self, query, robot: str, result: dict, timing: dict, publish: bool, received: float) -> None:
+    def _finish(self, query, robot: str, result: dict, timing: dict, service: dict, received: float) -> None:
         try:
             if not result.get("ok"):
                 err = result.get("error", {})
                 return self._reply_error(query, err.get("code", "internal"), err.get("message", "unknown error"),
                                          err.get("details"))
             traj = result["trajectory"]
-            envelope = make_envelope(traj, self.config.key)
-            published = False
-            if publish:
-                self._publishers[robot].put(json.dumps(envelope, allow_nan=False).encode("utf-8"))
-                published = True
+            signed = service["signer"] is not None and self.config.key is not None
+            envelope = make_envelope(traj, self.config.key if signed else None, executor=service["executor"])
             body = {"format": REPLY_FORMAT, "ok": True, "id": envelope["id"], "checksum": envelope["checksum"],
-                    "signed": "signature" in envelope, "published": published,
-                    "published_on": keys.trajectory_key(robot) if published else None,
+                    "signed": signed, "published": False, "published_on": None, "delivery": None,
                     "service": self.config.service_id,
                     "solver": traj.get("meta", {}).get("timings", {}), "trajectory": traj}
-            if "signature" in envelope:
+            if service["publish"]:
+                delivery = self._deliver(robot, envelope, service["executor"])
+                body["delivery"] = delivery
+                body["published"] = bool(delivery.get("accepted"))
+                body["published_on"] = delivery.get("key")
+            if signed:
+                # only the operator who signed the request gets the signed envelope (an anonymous
+                # client gets the trajectory, but nothing an executor would play)
                 body["envelope"] = {k: v for k, v in envelope.items() if k != "trajectory"}
             text = json.dumps(body, allow_nan=False)
+            if len(text) > self.config.max_reply_bytes:
+                n = len(traj.get("points", []))
+                duration = traj["points"][-1]["time_from_start"] if n else 0.0
+                return self._reply_error(query, "too_large", _too_large(n / duration if duration else 0.0, duration,
+                                                                        len(text), self.config.max_reply_bytes))
             self._count("ok")
             # service_s is taken after the reply is serialised, just before it is handed to zenoh,
             # so that round trip - service_s is the transport's share alone
@@ -208,11 +254,48 @@ class PlanService:
             except Exception:
                 pass
 
+    def _deliver(self, robot: str, envelope: dict, executor: str | None) -> dict:
+        """Hand the signed envelope to one executor over its load queryable and return its
+        verdict: "published" means received and validated by that executor."""
+        if self.config.key is None:
+            return {"accepted": False, "reason": "unsigned", "message": "this service has no trajectory key; "
+                                                                         "executors refuse unsigned trajectories"}
+        if executor is None:
+            alive = self._executors(robot)
+            if len(alive) != 1:
+                return {"accepted": False, "reason": "no_executor" if not alive else "ambiguous",
+                        "message": (f"no executor of {robot} is alive" if not alive else
+                                    f"{len(alive)} executors of {robot} are alive ({', '.join(alive)}): "
+                                    "name one with 'executor'")}
+            executor = alive[0]
+            envelope = make_envelope(envelope["trajectory"], self.config.key, traj_id=envelope["id"],
+                                     issued_at=envelope["issued_at"], executor=executor)
+        key = keys.executor_load_key(robot, executor)
+        payload = json.dumps(envelope, allow_nan=False).encode("utf-8")
+        try:
+            for reply in self.session.get(key, payload=payload, timeout=self.config.delivery_timeout_s):
+                raw = reply.ok.payload if reply.ok is not None else reply.err.payload
+                verdict = json.loads(raw.to_bytes().decode("utf-8"))
+                return {"executor": executor, "key": key, **verdict} if isinstance(verdict, dict) else \
+                    {"executor": executor, "accepted": False, "reason": "malformed", "message": "bad acknowledgement"}
+        except Exception as exc:
+            return {"executor": executor, "accepted": False, "reason": "delivery_failed", "message": str(exc)}
+        return {"executor": executor, "accepted": False, "reason": "no_answer",
+                "message": f"executor {executor} did not acknowledge within {self.config.delivery_timeout_s:g} s"}
+
+    def _executors(self, robot: str) -> list[str]:
+        prefix = keys.executors_selector(robot)[:-1]
+        found = []
+        for reply in self.session.liveliness().get(keys.executors_selector(robot), timeout=2.0):
+            if reply.ok is not None:
+                found.append(str(reply.ok.key_expr)[len(prefix):])
+        return sorted(set(found))
+
     def stats(self) -> dict:
         return {"service": self.config.service_id, "robots": list(self.robots), "counts": dict(self.counts),
                 "pool": self.pool.stats(), "uptime_s": time.time() - self.started}
 
     def close(self) -> None:
-        close_quietly(self.session, self._queryables + self._tokens + list(self._publishers.values()))
+        close_quietly(self.session, self._queryables + self._tokens)
         self.session = None
         self.pool.close()

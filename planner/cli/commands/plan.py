@@ -7,7 +7,7 @@ import tomllib
 from pathlib import Path
 
 from planner.cli import Output, parse_floats
-from planner.errors import RequestError
+from planner.errors import PlanningError, RequestError
 from planner.paths import PRESETS, TYPES, preset_duration
 from planner.progress import Progress
 from planner.request import LIMIT_KEYS, PlanRequest
@@ -42,7 +42,12 @@ def register(sub, common) -> None:
     p.add_argument("--workers", type=int, help="parallel workers for --batch (default: all cores)")
     p.add_argument("--remote", metavar="ENDPOINT",
                    help="plan on a `crp serve` service reached at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of here")
-    p.add_argument("--publish", action="store_true", help="with --remote: the service also publishes the plan to executors")
+    p.add_argument("--publish", action="store_true",
+                   help="with --remote: the service delivers the signed plan to the executor and reports its verdict "
+                        "(needs the operator's key: $CRP_KEYS_DIR/operator.key)")
+    p.add_argument("--executor", help="with --publish: the executor id to deliver to (default: the one alive)")
+    p.add_argument("--bag", action="store_true", help="also write OUT/trajectory.bag: a ROS 2 bag (MCAP) with the "
+                   "trajectory as trajectory_msgs/JointTrajectory and the predicted tip as nav_msgs/Path (docs/ros.md)")
     p.set_defaults(func=run)
 
 
@@ -97,13 +102,17 @@ def build_request(args) -> PlanRequest:
                                   "limits": limits})
 
 
-def write_outputs(traj, out_dir: Path) -> dict:
+def write_outputs(traj, out_dir: Path, bag: bool = False) -> dict:
     from planner.plots import plot_trajectory
 
     out_dir.mkdir(parents=True, exist_ok=True)
     files = {"json": str(traj.write_json(out_dir / "trajectory.json")),
              "csv": str(traj.write_csv(out_dir / "trajectory.csv")),
              "plot": str(plot_trajectory(traj, out_dir / "trajectory.png"))}
+    if bag:
+        from planner.ros.export import write_trajectory_bag
+
+        files["bag"] = write_trajectory_bag(traj, out_dir / "trajectory.bag", replace=True)["bag"]
     return files
 
 
@@ -142,21 +151,26 @@ def run(args) -> Output:
     if args.remote:
         from planner.client import remote_plan
 
-        reply = remote_plan(args.remote, request.to_dict(), publish=args.publish)
+        reply = remote_plan(args.remote, request.to_dict(), publish=args.publish, executor=args.executor)
         traj = reply.trajectory
     else:
         traj = plan(request, progress_factory=lambda total, label: Progress(total, label))
-    files = write_outputs(traj, Path(args.out))
+    files = write_outputs(traj, Path(args.out), bag=args.bag)
     data = summarize(traj, files)
     if args.remote:
         data["remote"] = {"endpoint": args.remote, "id": reply.id, "published": reply.data.get("published"),
+                          "delivery": reply.data.get("delivery"),
                           "signed": reply.data.get("signed"), "round_trip_s": reply.round_trip_s,
                           "service_s": reply.service_s}
+    if args.remote and args.publish and not reply.data.get("published"):
+        d = reply.data.get("delivery") or {}
+        raise PlanningError(f"planned, but not delivered: {d.get('reason')}: {d.get('message')} (files written to "
+                            f"{args.out})", code="delivery_failed", details={"delivery": d})
     unit = "N" if traj.actuation == "tension" else "m"
     text = (f"planned {traj.robot} with model {traj.model}: {traj.duration:.2f} s, {len(traj.time)} samples\n"
             f"  actuators ({unit}): " + ", ".join(
                 f"{n} [{lo:.4g}, {hi:.4g}]" for n, lo, hi in zip(traj.joint_names, data['actuator_min'], data['actuator_max']))
-            + f"\n  wrote {files['json']}, {files['csv']}, {files['plot']}")
+            + f"\n  wrote {', '.join(files.values())}")
     err, tol = traj.meta.get("tracking_error_max_m"), traj.meta.get("waypoints", {}).get("path_tolerance_m")
     if err is not None:
         text += f"\n  model-predicted tip error: max {err * 1e6:.3g} um"

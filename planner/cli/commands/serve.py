@@ -22,12 +22,19 @@ def register(sub, common) -> None:
     p.add_argument("--max-payload", type=int, default=1 << 20, help="largest request payload in bytes (default 1 MiB)")
     p.add_argument("--key-file", help="HMAC key for signing published trajectories "
                                       "[$CRP_TRAJECTORY_KEY_FILE, $CRP_TRAJECTORY_KEY]")
+    p.add_argument("--keys-dir", help="role keys (crp keys init): trajectory.key, operator.pub [$CRP_KEYS_DIR]")
+    p.add_argument("--operator-pub", action="append", metavar="FILE",
+                   help="public key of an operator whose signed requests may be published (repeatable) "
+                        "[$CRP_KEYS_DIR/operator.pub]")
+    p.add_argument("--max-reply", type=int, default=32 << 20,
+                   help="largest reply in bytes (default 32 MiB); a request for more samples is refused (too_large)")
     zconfig.add_arguments(p)
     p.set_defaults(func=run)
 
 
 def run(args) -> Output:
     from planner.errors import RequestError
+    from planner.auth import keys_dir_file, load_credentials
     from planner.security import load_key
     from planner.service.server import PlanService, ServiceConfig
 
@@ -38,7 +45,9 @@ def run(args) -> Output:
         options.listen = ["tcp/127.0.0.1:7447"]
     cfg = ServiceConfig(robots=args.robot or ["seed001-tdcr"], workers=args.workers, time_limit_s=args.time_limit,
                         max_time_limit_s=max(args.max_time_limit, args.time_limit), max_payload_bytes=args.max_payload,
-                        key=load_key(args.key_file), zenoh=options)
+                        key=load_key(args.key_file or keys_dir_file(args.keys_dir, "trajectory.key")),
+                        operators=load_credentials(keys_dir=args.keys_dir, operator_pub=args.operator_pub).trusted_operators,
+                        max_reply_bytes=args.max_reply, zenoh=options)
     if args.id:
         cfg.service_id = args.id
     service = PlanService(cfg)
