@@ -219,13 +219,16 @@ class PlanService:
                                          err.get("details"))
             traj = result["trajectory"]
             signed = service["signer"] is not None and self.config.key is not None
-            envelope = make_envelope(traj, self.config.key if signed else None, executor=service["executor"])
+            target, problem = service["executor"], None
+            if service["publish"]:
+                target, problem = self._target(robot, target)
+            envelope = make_envelope(traj, self.config.key if signed else None, executor=target)
             body = {"format": REPLY_FORMAT, "ok": True, "id": envelope["id"], "checksum": envelope["checksum"],
                     "signed": signed, "published": False, "published_on": None, "delivery": None,
                     "service": self.config.service_id,
                     "solver": traj.get("meta", {}).get("timings", {}), "trajectory": traj}
             if service["publish"]:
-                delivery = self._deliver(robot, envelope, service["executor"])
+                delivery = problem or self._deliver(robot, envelope, target)
                 body["delivery"] = delivery
                 body["published"] = bool(delivery.get("accepted"))
                 body["published_on"] = delivery.get("key")
@@ -254,22 +257,24 @@ class PlanService:
             except Exception:
                 pass
 
-    def _deliver(self, robot: str, envelope: dict, executor: str | None) -> dict:
+    def _target(self, robot: str, executor: str | None) -> tuple[str | None, dict | None]:
+        """The executor to deliver to (the named one, else the one alive), or why there is none."""
+        if self.config.key is None:
+            return executor, {"accepted": False, "reason": "unsigned", "message": "this service has no trajectory "
+                                                                                   "key; executors refuse unsigned trajectories"}
+        if executor is not None:
+            return executor, None
+        alive = self._executors(robot)
+        if len(alive) == 1:
+            return alive[0], None
+        return None, {"accepted": False, "reason": "no_executor" if not alive else "ambiguous",
+                      "message": (f"no executor of {robot} is alive" if not alive else
+                                  f"{len(alive)} executors of {robot} are alive ({', '.join(alive)}): name one with "
+                                  "'executor'")}
+
+    def _deliver(self, robot: str, envelope: dict, executor: str) -> dict:
         """Hand the signed envelope to one executor over its load queryable and return its
         verdict: "published" means received and validated by that executor."""
-        if self.config.key is None:
-            return {"accepted": False, "reason": "unsigned", "message": "this service has no trajectory key; "
-                                                                         "executors refuse unsigned trajectories"}
-        if executor is None:
-            alive = self._executors(robot)
-            if len(alive) != 1:
-                return {"accepted": False, "reason": "no_executor" if not alive else "ambiguous",
-                        "message": (f"no executor of {robot} is alive" if not alive else
-                                    f"{len(alive)} executors of {robot} are alive ({', '.join(alive)}): "
-                                    "name one with 'executor'")}
-            executor = alive[0]
-            envelope = make_envelope(envelope["trajectory"], self.config.key, traj_id=envelope["id"],
-                                     issued_at=envelope["issued_at"], executor=executor)
         key = keys.executor_load_key(robot, executor)
         payload = json.dumps(envelope, allow_nan=False).encode("utf-8")
         try:
