@@ -46,7 +46,7 @@ def register(sub, common) -> None:
                    help="with --remote: the service delivers the signed plan to the executor and reports its verdict "
                         "(needs the operator's key: $CRP_KEYS_DIR/operator.key)")
     p.add_argument("--executor", help="with --publish: the executor id to deliver to (default: the one alive)")
-    p.add_argument("--bag", action="store_true", help="also write OUT/trajectory.bag: a ROS 2 bag (MCAP) with the "
+    p.add_argument("--bag", action="store_true", help="also write OUT/trajectory_bag/: a ROS 2 bag (MCAP) with the "
                    "trajectory as trajectory_msgs/JointTrajectory and the predicted tip as nav_msgs/Path (docs/ros.md)")
     p.set_defaults(func=run)
 
@@ -112,7 +112,7 @@ def write_outputs(traj, out_dir: Path, bag: bool = False) -> dict:
     if bag:
         from planner.ros.export import write_trajectory_bag
 
-        files["bag"] = write_trajectory_bag(traj, out_dir / "trajectory.bag", replace=True)["bag"]
+        files["bag"] = write_trajectory_bag(traj, out_dir / "trajectory_bag", replace=True)["bag"]
     return files
 
 
