@@ -1,7 +1,8 @@
 """Reliability of the planning service with real zenoh sessions in separate processes on loopback
-(multicast scouting off): concurrent clients, hostile requests, fail-over behind a router.
+(multicast scouting off): concurrent clients, hostile requests, fail-over behind a router. All in
+the default run (seconds each); the 1000-example hostile sweep is ``-m slow``.
 
-Run with ``python -m pytest -m slow tests/test_service_reliability.py -s`` to see the numbers.
+Run with ``python -m pytest tests/test_service_reliability.py -s`` to see the numbers.
 """
 
 import json
@@ -15,13 +16,14 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from planner.auth import Credentials
 from planner.client import PlanClient
 from planner.errors import PlanningError
 from planner.service.procs import Proc, free_port, start_service
 
 KEY_HEX = secrets.token_hex(32)
 SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
-CODES = {"invalid_request", "infeasible", "timed_out", "internal"}
+CODES = {"invalid_request", "unauthorized", "too_large", "infeasible", "timed_out"}   # never "internal"
 
 
 def _client_process(endpoint: str, n: int, out) -> None:
@@ -48,7 +50,6 @@ def _client_process(endpoint: str, n: int, out) -> None:
     out.put(results)
 
 
-@pytest.mark.slow
 def test_five_client_processes_times_ten_concurrent_queries_all_answered():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     service = start_service([endpoint], workers=2, key_hex=KEY_HEX, extra=["--max-time-limit", "300"])
@@ -105,6 +106,13 @@ def _defect(kind: str, draw_value, base: dict) -> bytes:
         return text.replace('"waypoints": 11', f'"waypoints": {draw_value}').encode()
     elif kind == "oversized":
         req["model_options"] = {"pad": "x" * (70_000 + draw_value)}
+    elif kind == "unsigned_publish":
+        req["publish"] = True
+        req["auth"] = draw_value
+    elif kind == "reply_too_large":
+        req.update(rate=draw_value[0], duration=draw_value[1])
+    elif kind == "model_option":
+        req["model_options"] = {draw_value[0]: draw_value[1]}
     elif kind == "bytes":
         return draw_value
     elif kind == "not_object":
@@ -149,7 +157,16 @@ HOSTILE = st.one_of(
     st.tuples(st.just("time_limit"), st.one_of(st.floats(max_value=0.0, allow_nan=False), st.floats(min_value=301, max_value=1e300),
                                                st.text(max_size=3))),
     st.tuples(st.just("nan"), st.sampled_from(["NaN", "Infinity", "-Infinity"])),
-    st.tuples(st.just("oversized"), st.integers(min_value=0, max_value=10_000)),
+    st.tuples(st.just("oversized"), st.one_of(st.integers(min_value=0, max_value=10_000),
+                                              st.integers(min_value=1 << 20, max_value=3 << 20))),
+    st.tuples(st.just("unsigned_publish"), st.one_of(st.none(), junk, st.fixed_dictionaries(
+        {"scheme": st.just("ed25519"), "key_id": st.text(max_size=16), "signature": st.text(max_size=90),
+         "nonce": st.text(max_size=24), "issued_at": finite}))),
+    st.tuples(st.just("reply_too_large"), st.tuples(st.floats(min_value=5000, max_value=10000),
+                                                    st.floats(min_value=600, max_value=3600))),
+    st.tuples(st.just("model_option"), st.tuples(st.sampled_from(["points_per_section", "zz", "alpha"]),
+                                                 st.one_of(st.text(max_size=4), st.lists(st.integers(), max_size=2),
+                                                           st.none()))),
     st.tuples(st.just("bytes"), st.binary(max_size=300)),
     st.tuples(st.just("not_object"), st.one_of(junk.filter(lambda v: not isinstance(v, dict)), st.lists(junk, max_size=3))),
 )
@@ -160,42 +177,59 @@ def hostile_target():
     endpoint = f"tcp/127.0.0.1:{free_port()}"
     service = start_service([endpoint], workers=1, key_hex=KEY_HEX, extra=["--max-payload", "65536"])
     assert service.wait_stderr("ready:", 120), service.stderr()
-    client = PlanClient(connect=[endpoint], timeout_s=60)
-    seen = {"n": 0, "kinds": {}, "codes": {}}
-    yield client, seen
+    client = PlanClient(connect=[endpoint], timeout_s=60, credentials=Credentials())
+    yield client
     client.close()
     service.stop()
 
 
-@pytest.mark.slow
-@settings(max_examples=1000, deadline=None, derandomize=True,
-          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
-@given(case=HOSTILE)
-def test_hostile_requests_each_get_an_error_reply(hostile_target, case):
-    client, seen = hostile_target
+def _hostile(client, case, seen=None):
     kind, value = case
+    if kind == "model_option" and value[0] == "alpha" and value[1] is None:
+        return    # a valid option of the EC model (None = its default)
     payload = _defect(kind, value, SMALL)
     ok, data, _ = client.query("seed001-tdcr", payload, timeout_s=60)
     assert ok is False, (kind, payload[:200], data)
-    assert data["error"]["code"] in CODES and data["error"]["message"]
+    assert data["error"]["code"] in CODES and data["error"]["message"], (kind, data)
     assert "\n" not in data["error"]["message"]
-    seen["n"] += 1
-    seen["kinds"][kind] = seen["kinds"].get(kind, 0) + 1
-    seen["codes"][data["error"]["code"]] = seen["codes"].get(data["error"]["code"], 0) + 1
+    if seen is not None:
+        seen["kinds"][kind] = seen["kinds"].get(kind, 0) + 1
+        seen["codes"][data["error"]["code"]] = seen["codes"].get(data["error"]["code"], 0) + 1
+
+
+SEEN = {"kinds": {}, "codes": {}}
+
+
+@settings(max_examples=150, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(case=HOSTILE)
+def test_hostile_requests_each_get_an_error_reply(hostile_target, case):
+    _hostile(hostile_target, case, SEEN)
 
 
 @pytest.mark.slow
-def test_service_still_answers_after_the_hostile_requests(hostile_target):
-    client, seen = hostile_target
-    assert seen["n"] >= 1000, seen
-    reply = client.plan(SMALL)
+@settings(max_examples=1000, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(case=HOSTILE)
+def test_hostile_requests_sweep_of_1000(hostile_target, case):
+    _hostile(hostile_target, case, SEEN)
+
+
+def test_service_still_answers_after_hostile_requests(hostile_target):
+    """Independent of the other tests: its own hostile burst (every kind of defect), then a valid plan."""
+    cases = [("oversized", 3 << 20), ("bytes", b"\xff" * 300), ("nan", "NaN"), ("unsigned_publish", None),
+             ("reply_too_large", (10000.0, 3600.0)), ("model_option", ("points_per_section", "abc")),
+             ("not_object", [1, 2]), ("huge", ("waypoints", 10 ** 30)), ("missing_path", None)]
+    seen = {"kinds": {}, "codes": {}}
+    for case in cases:
+        _hostile(hostile_target, case, seen)
+    assert set(seen["codes"]) == {"invalid_request", "unauthorized", "too_large"}, seen
+    reply = hostile_target.plan(SMALL)
     assert reply.trajectory.duration > 0
-    print(f"\n[hostile] {seen['n']} hostile requests, each answered with an error: kinds {seen['kinds']}, "
-          f"codes {seen['codes']}; a valid request afterwards was planned")
+    print(f"\n[hostile] codes {seen['codes']}; a valid request afterwards was planned; sweep so far {SEEN}")
 
 
 # -- fail-over -------------------------------------------------------------------------------
-@pytest.mark.slow
 def test_two_services_behind_a_router_one_killed_queries_keep_being_answered():
     import sys
 

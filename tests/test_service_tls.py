@@ -3,10 +3,10 @@ certificate generated here; a client without a certificate gets nothing."""
 
 import datetime
 import ipaddress
-import secrets
 
 import pytest
 
+from planner.auth import throwaway_keys
 from planner.client import PlanClient, StateWatcher
 from planner.service.config import ZenohOptions
 from planner.service.procs import free_port, start_executor, start_service
@@ -16,7 +16,7 @@ from cryptography.hazmat.primitives import hashes, serialization  # noqa: E402
 from cryptography.hazmat.primitives.asymmetric import ec  # noqa: E402
 from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID  # noqa: E402
 
-KEY_HEX = secrets.token_hex(32)
+KEYS = throwaway_keys()
 
 
 def _write_key(key, path):
@@ -57,27 +57,24 @@ def test_plan_publish_and_execute_over_mutual_tls(tmp_path):
     certs = make_certificates(tmp_path)
     endpoint = f"tls/localhost:{free_port()}"
     tls = ["--tls-ca", certs["ca"], "--tls-cert", certs["cert"], "--tls-key", certs["key"], "--mtls"]
-    service = start_service([endpoint], key_hex=KEY_HEX, extra=tls, mode="router")  # routes executor <-> client
+    service = start_service([endpoint], keys_dir=KEYS.directory, extra=tls, mode="router")  # routes executor <-> client
     executor = None
     try:
         assert service.wait_stderr("ready:", 120), service.stderr()
-        executor = start_executor([endpoint], log=str(tmp_path / "ex.log"), executor_id="tls1", key_hex=KEY_HEX,
+        executor = start_executor([endpoint], log=str(tmp_path / "ex.log"), executor_id="tls1", keys_dir=KEYS.directory,
                                   extra=tls + ["--state-every", "50"])
         assert executor.wait_stderr("ready:", 60), executor.stderr()
         options = ZenohOptions(connect=[endpoint], tls_ca=certs["ca"], tls_cert=certs["cert"], tls_key=certs["key"],
                                mtls=True)
-        with PlanClient(options=options, timeout_s=30) as client:
+        with PlanClient(options=options, timeout_s=30, credentials=KEYS.operator) as client:
             client.wait_for_service("seed001-tdcr", 30)
             watch = StateWatcher(client, "seed001-tdcr", "tls1")
             assert watch.wait_for(lambda m: True, 20)
             request = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0, 0], "end": [0.02, 0]},
                        "waypoints": 11}
-            accepted = None
-            for _ in range(5):
-                reply = client.plan(request, publish=True)
-                accepted = watch.wait_for(lambda m: m.get("event") and m["event"].get("id") == reply.id, 3)
-                if accepted:
-                    break
+            reply = client.plan(request, publish=True)
+            assert reply.data["published"] and reply.data["delivery"]["executor"] == "tls1", reply.data["delivery"]
+            accepted = watch.wait_for(lambda m: m.get("event") and m["event"].get("id") == reply.id, 10)
             assert accepted and accepted["event"]["type"] == "accepted", watch.messages[-3:]
             watch.close()
         # a peer without a client certificate is refused by the mTLS listener

@@ -65,4 +65,35 @@ def get_model(name: str, robot: Any, **options: Any) -> Any:
         raise ModelInputError(
             f"model '{name}' applies to robots of kind {', '.join(kinds)}; "
             f"robot '{robot.name}' is of kind '{robot.kind}'")
-    return cls(robot, **options)
+    _check_options(name, cls, options)
+    try:
+        return cls(robot, **options)
+    except (TypeError, ValueError) as exc:
+        raise ModelInputError(f"model '{name}': model_options: {exc}") from None
+
+
+_SCALARS = {"int": (int,), "float": (int, float), "bool": (bool,), "str": (str,)}
+
+
+def _check_options(name: str, cls: type, options: dict) -> None:
+    """Each model option must be a parameter of the model's constructor, and a scalar one must
+    have its declared type: a wrong type fails here with the field's name, not deep in a solve."""
+    import inspect
+
+    params = inspect.signature(cls.__init__).parameters
+    takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
+    allowed = [n for n, p in params.items() if n not in ("self", "robot") and p.kind is not inspect.Parameter.VAR_KEYWORD]
+    for key, value in options.items():
+        if key not in params:
+            if takes_any:
+                continue
+            raise ModelInputError(f"model '{name}': model_options.{key} is not an option of this model; "
+                                  f"allowed: {', '.join(allowed) or 'none'}")
+        annotation = params[key].annotation
+        text = annotation if isinstance(annotation, str) else getattr(annotation, "__name__", str(annotation))
+        kinds = [k.strip() for k in str(text).split("|")]
+        if value is None and "None" in kinds:
+            continue
+        accepted = tuple(t for k in kinds for t in _SCALARS.get(k, ()))
+        if len(accepted) and (not isinstance(value, accepted) or (isinstance(value, bool) and bool not in accepted)):
+            raise ModelInputError(f"model '{name}': model_options.{key}: got {value!r}, expected {' or '.join(kinds)}")
