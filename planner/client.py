@@ -181,7 +181,10 @@ class PlanClient:
         or reason): delivery that is acknowledged."""
         payload = envelope if isinstance(envelope, bytes) else json.dumps(envelope, allow_nan=False).encode("utf-8")
         for reply in self.session.get(keys.executor_load_key(robot, executor_id), payload=payload, timeout=timeout_s):
-            return _decode(reply.ok.payload if reply.ok is not None else reply.err.payload)
+            verdict = _decode(reply.ok.payload if reply.ok is not None else reply.err.payload)
+            if isinstance(verdict, dict) and "accepted" in verdict:
+                return verdict
+            break     # zenoh's own error reply (e.g. 'Timeout'): no verdict from the executor
         raise PlanningError(f"executor {executor_id} of {robot} did not acknowledge the trajectory within "
                             f"{timeout_s:g} s", code="delivery_failed")
 

@@ -133,20 +133,29 @@ def test_forged_state_messages_are_dropped_by_the_operator(idle):
     assert not any(m.get("boot") == "x" for m in idle.watch.messages)
 
 
-def test_a_17_mb_message_during_a_run_does_not_stall_or_fault_the_loop(idle):
+def test_12_and_17_mb_messages_during_a_run_do_not_stall_or_fault_the_loop(idle):
     idle.deliver()
     mark = len(idle.watch.messages)
     assert idle.command("start")["ok"]
     assert idle.watch.wait_for(lambda m: m["mode"] == "running", 10)
-    garbage = b"[" + b"1," * (17 << 19) + b"1]"            # 17 MB of valid-looking JSON
+    # 12 MB: refused by the executor from its size alone (cap 8 MiB), with a record in the log;
+    # 17 MB: the same, or dropped by zenoh's transport cap (twice the executor's) while it arrives
+    refusable, huge = (b"[" + b"1," * (n << 19) + b"1]" for n in (12, 17))   # valid-looking JSON
     for _ in range(3):
-        idle.attacker.session.put(keys.trajectory_key(ROBOT), garbage)   # zenoh may drop some of these (congestion)
-        assert idle.attacker.deliver(ROBOT, "ex1", garbage)["reason"] == "too_large"
+        idle.attacker.session.put(keys.trajectory_key(ROBOT), refusable)   # zenoh may drop some (congestion)
+        assert idle.attacker.deliver(ROBOT, "ex1", refusable)["reason"] == "too_large"
+        idle.attacker.session.put(keys.trajectory_key(ROBOT), huge)
+        try:
+            verdict = idle.attacker.deliver(ROBOT, "ex1", huge, timeout_s=2.0)
+            assert verdict.get("reason") == "too_large", verdict
+        except PlanningError as exc:
+            assert exc.code == "delivery_failed"      # dropped by zenoh's transport cap (direct peer links)
     done = idle.watch.wait_for(lambda m: m.get("event") and m["event"]["type"] in ("completed", "fault")
                                and idle.watch.messages.index(m) >= mark, 60)
     assert done and done["event"]["type"] == "completed", done
     too_large = [r for r in idle.records("rejected") if r["reason"] == "too_large"]
     assert len(too_large) >= 3
+    assert idle.command("status")["ok"]          # the link survived
 
 
 def test_a_queued_request_is_answered_at_its_limit_not_behind_a_long_one(idle):

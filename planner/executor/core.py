@@ -28,6 +28,7 @@ import collections
 import math
 import os
 import queue
+import sys
 import threading
 import time
 import traceback
@@ -138,7 +139,7 @@ class Executor:
                  correction_every: int = 10, correction_gain: float = 0.5, spin_s: float = 0.0002,
                  allow_unsigned: bool = False, realtime: bool = True, rt_priority: int | None = None,
                  operators: Verifier | None = None, anonymous_estop: bool = False, command_window_s: float = 30.0,
-                 heartbeat_timeout_s: float = 0.0, idle_rate_hz: float = 50.0) -> None:
+                 heartbeat_timeout_s: float = 0.0, idle_rate_hz: float = 25.0) -> None:
         if rate_hz <= 0 or rate_hz > 20000:
             raise ValueError(f"control rate {rate_hz} Hz: expected (0, 20000] Hz")
         self.robot = robot
@@ -366,7 +367,9 @@ class Executor:
     _estop_requested = False
 
     def start(self) -> "Executor":
-        """Start the real-time control thread."""
+        """Start the real-time control thread. A thread that holds the GIL (the zenoh callbacks,
+        the state publisher) must hand it over within 0.5 ms, not Python's default 5 ms."""
+        sys.setswitchinterval(min(sys.getswitchinterval(), 0.0005))
         self._thread = threading.Thread(target=self._run, name=f"executor-{self.id}", daemon=True)
         self._thread.start()
         return self

@@ -12,8 +12,8 @@ Key expressions (``crp/@v1/<robot>/...``):
 What the network can and cannot do to the control loop: payload sizes are checked before a byte
 is copied out of zenoh; parsing, authentication and validation of trajectories run in the intake
 process (:mod:`.intake`); commands are small (capped) and verified on the zenoh thread; state is
-signed and published by a publisher thread that coalesces periodic states (events are never
-dropped), so the control thread only hands over a dict. Losing the link to the router while
+signed and published by a publisher thread that coalesces periodic states to at most 100 Hz
+(events are never dropped), so the control thread only hands over a dict. Losing the link to the router while
 moving is a safe hold (deadman).
 """
 
@@ -22,6 +22,7 @@ from __future__ import annotations
 import collections
 import json
 import threading
+import time
 from typing import Any
 
 from planner.auth import Signer
@@ -37,10 +38,12 @@ class StatePublisher(threading.Thread):
     """Signs and publishes state messages off the control thread: the latest periodic state
     replaces an unsent one, events queue (bounded) and go first."""
 
-    def __init__(self, publisher, signer: Signer | None) -> None:
+    def __init__(self, publisher, signer: Signer | None, max_rate_hz: float = 100.0) -> None:
         super().__init__(name="executor-state", daemon=True)
         self.publisher = publisher
         self.signer = signer
+        self.min_interval = 1.0 / max_rate_hz     # periodic states; events go at once
+        self._last_periodic = 0.0
         self._cond = threading.Condition()
         self._events: collections.deque = collections.deque(maxlen=1000)
         self._latest: dict | None = None
@@ -68,7 +71,12 @@ class StatePublisher(threading.Thread):
                 if self._events:
                     message = self._events.popleft()
                 elif self._latest is not None:
+                    wait = self._last_periodic + self.min_interval - time.monotonic()
+                    if wait > 0 and not self._closing:
+                        self._cond.wait(wait)     # a newer state may replace it meanwhile
+                        continue
                     message, self._latest = self._latest, None
+                    self._last_periodic = time.monotonic()
                 else:
                     return
             try:
@@ -102,7 +110,10 @@ class ExecutorNode:
         ex = self.executor
         robot = ex.robot.name
         self.intake.start()
-        self.session = open_session(self.options)
+        # zenoh itself drops a message over twice the intake's cap while it arrives, before it is
+        # assembled (the link stays up); between the cap and twice it, the intake refuses it by
+        # its size, with a record in the log
+        self.session = open_session(self.options, {"transport/link/rx/max_message_size": 2 * self.intake.max_bytes})
         publisher = self.session.declare_publisher(keys.executor_state_key(robot, ex.id))
         self.states = StatePublisher(publisher, self.signer)
         self.states.start()

@@ -137,11 +137,16 @@ def from_args(args) -> ZenohOptions:
                                  config_file=args.zenoh_config).check()
 
 
-def open_session(options: ZenohOptions):
+def open_session(options: ZenohOptions, settings: Mapping[str, object] | None = None):
+    """A zenoh session; ``settings``: extra configuration keys (path -> value), e.g. the
+    executor's ``transport/link/rx/max_message_size``."""
     import zenoh
 
     try:
-        return zenoh.open(options.to_config())
+        conf = options.to_config()
+        for path, value in (settings or {}).items():
+            conf.insert_json5(path, json.dumps(value))
+        return zenoh.open(conf)
     except zenoh.ZError as exc:
         raise RequestError(f"zenoh: cannot open a session ({options.describe()}): {exc}") from None
 

@@ -142,6 +142,7 @@ class SimulatedAdapter(Adapter):
         self._reads = 0
         self._last_t: float | None = None
         self._tip: np.ndarray | None = None
+        self._tip_of: np.ndarray | None = None   # the effective actuation _tip was computed for
         self._connected = False
         self.stopped_at: np.ndarray | None = None
 
@@ -162,9 +163,12 @@ class SimulatedAdapter(Adapter):
 
     def _measure_tip(self) -> np.ndarray:
         eff = self._effective(self._state.copy())
+        if self._tip is not None and self._tip_of is not None and np.array_equal(eff, self._tip_of):
+            return self._tip            # holding still: the same tip, no model evaluation
         p = np.asarray(self.model.tip(eff), dtype=float)
         for effect in self.effects:
             p = effect.tip(p, eff)
+        self._tip_of = eff
         return p
 
     def _advance(self) -> None:

@@ -206,6 +206,13 @@ class ConstantCurvatureModel(Model):
         shape.info = {"arcs": [(a.theta, a.phi, a.length) for a in arcs], "unexplained_displacement": residual}
         return shape
 
+    def tip(self, u, **options) -> np.ndarray:
+        """The tip alone: the arcs' end poses chained (the same numbers as the last backbone
+        point, without sampling the rest; the digital twin asks for this every control tick)."""
+        u = self.check_actuation(u, what="displacement")
+        arcs, _ = self.arcs_from_displacements(u)
+        return backbone_from_arcs(arcs, 1).tip_position
+
     def inverse(self, target: TipTarget, guess=None, tol: float = 1e-9, **options) -> InverseResult:
         """Tip position -> displacements. One section: closed form (closest point on the reachable
         surface when the target is off it); several sections: least squares on the bend vectors,

@@ -10,12 +10,16 @@ executor's control-loop jitter at 500 Hz and 1 kHz beside a plain-Python loop, i
   baseline is a plain Python loop (``time.sleep`` to the next deadline) doing nothing, same rate
   and duration. The executor runs as ``crp execute`` does by default (control thread at
   SCHED_FIFO 50 when the process may) and once more at normal priority. Targets: zenoh overhead p50 <= 1 ms; executor p99 jitter <= 1 ms at 500 Hz.
+* Flood: the same 500 Hz run while another zenoh session sends 17 MB messages on the trajectory
+  key and the load queryable back to back; target p99 jitter <= 1 ms and no fault.
+* Idle: an executor holding (nothing loaded) at 500 Hz, CPU over 5 s; target <= 5 % of a core.
 """
 
 from __future__ import annotations
 
 import os
 import secrets
+import sys
 import tempfile
 import time
 
@@ -24,7 +28,8 @@ import numpy as np
 from planner.bench import bench_result, figure, ratio
 
 BENCH = "service"
-SUMMARY = "zenoh plan round trip (overhead isolated) and executor loop jitter at 500 Hz / 1 kHz vs plain Python"
+SUMMARY = ("zenoh plan round trip (overhead isolated), executor loop jitter at 500 Hz / 1 kHz vs plain Python, "
+           "under a 17 MB message flood, and idle CPU")
 SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
 
 
@@ -95,35 +100,94 @@ def plain_loop(rate_hz: float, seconds: float) -> np.ndarray:
     return late
 
 
-def executor_loop(rate_hz: float, traj, key: bytes, rt_priority: int | None = None) -> np.ndarray:
-    """Lateness of the executor's ticks while it plays ``traj`` on the sim adapter, publishing
-    its state on zenoh every tick and writing its log."""
+FLOOD_SCRIPT = """
+import sys, time, zenoh
+from planner.service import keys
+from planner.service.config import ZenohOptions, open_session
+session = open_session(ZenohOptions(mode="peer", connect=[sys.argv[1]]))
+garbage = b"[" + b"1," * (17 << 19) + b"1]"
+print("flooding", file=sys.stderr, flush=True)
+end = time.monotonic() + float(sys.argv[2])
+while time.monotonic() < end:
+    session.put(keys.trajectory_key("seed001-tdcr"), garbage, congestion_control=zenoh.CongestionControl.BLOCK)
+    for _ in session.get(keys.executor_load_key("seed001-tdcr", "bench"), payload=garbage, timeout=5.0):
+        pass
+    print("sent", file=sys.stderr, flush=True)
+session.close()
+"""
+
+
+def _executor_node(rate_hz: float, key: bytes, tmp: str, rt_priority: int | None, endpoint: str | None):
+    from planner.auth import Signer
     from planner.executor.core import Executor
     from planner.executor.node import ExecutorNode
-    from planner.security import make_envelope
     from planner.service.config import ZenohOptions
     from robots.adapters.sim import SimulatedAdapter
     from robots.description import load_robot
 
     robot = load_robot("seed001-tdcr")
+    ex = Executor(robot, SimulatedAdapter(robot, "cc"), log_path=os.path.join(tmp, "bench.log"), key=key,
+                  executor_id="bench", rate_hz=rate_hz, state_every=1, rt_priority=rt_priority)
+    options = ZenohOptions(mode="peer", listen=[endpoint] if endpoint else [])
+    return ex, ExecutorNode(ex, options, signer=Signer.generate("executor")).start()
+
+
+def executor_loop(rate_hz: float, traj, key: bytes, rt_priority: int | None = None,
+                  flood: bool = False) -> tuple[np.ndarray, dict]:
+    """Lateness of the executor's ticks while it plays ``traj`` on the sim adapter, publishing
+    its signed state on zenoh every tick and writing its log. ``flood``: meanwhile another zenoh
+    session sends 17 MB messages on the trajectory key and the load queryable, as fast as it can."""
+    from planner.security import make_envelope
+    from planner.service.procs import Proc, free_port
+
+    endpoint = f"tcp/127.0.0.1:{free_port()}" if flood else None
+    info = {"floods_sent": 0}
     with tempfile.TemporaryDirectory() as tmp:
-        ex = Executor(robot, SimulatedAdapter(robot, "cc"), log_path=os.path.join(tmp, "bench.log"), key=key,
-                      rate_hz=rate_hz, state_every=1, rt_priority=rt_priority)
-        node = ExecutorNode(ex, ZenohOptions(mode="peer")).start()
+        ex, node = _executor_node(rate_hz, key, tmp, rt_priority, endpoint)
+        attacker = None
         try:
             time.sleep(0.2)
             verdict = ex.submit(make_envelope(traj.to_dict(), key))
             if not verdict.get("accepted"):
                 raise RuntimeError(f"bench trajectory rejected: {verdict}")
+            if flood:   # the attacker is its own process: its own GIL, as on the network
+                attacker = Proc([sys.executable, "-c", FLOOD_SCRIPT, endpoint, str(traj.duration + 2.0)], name="flood")
+                if not attacker.wait_stderr("flooding", 30):
+                    raise RuntimeError(f"flood process did not start: {attacker.stderr()[-500:]}")
+                time.sleep(0.3)
             ex.command("start").result(timeout=5)
             mark = len(ex.lateness)
             deadline = time.monotonic() + traj.duration + 10
-            while ex.mode != "idle" and time.monotonic() < deadline:
+            while ex.mode not in ("idle", "fault") and time.monotonic() < deadline:
                 time.sleep(0.05)
             samples = np.array(list(ex.lateness)[mark:])
+            info["fault"] = ex.fault
+            info["completed"] = bool(ex.completed and ex.completed[-1]["how"] == "completed")
         finally:
             node.close()
-    return samples
+            if attacker is not None:
+                attacker.stop()
+                info["floods_sent"] = attacker.stderr().count("sent")
+        if flood:
+            from planner.execlog import read_log
+
+            info["refused_too_large"] = sum(1 for r in read_log(os.path.join(tmp, "bench.log"))
+                                            if r["kind"] == "rejected" and r.get("reason") == "too_large")
+    return samples, info
+
+
+def idle_cpu(rate_hz: float, key: bytes, seconds: float = 5.0) -> float:
+    """CPU used by an idle executor (sim adapter, nothing loaded, state signed and published),
+    as a fraction of one core: process CPU time over wall time (this thread only sleeps)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        ex, node = _executor_node(rate_hz, key, tmp, None, None)
+        try:
+            time.sleep(1.0)
+            c0, w0 = time.process_time(), time.perf_counter()
+            time.sleep(seconds)
+            return (time.process_time() - c0) / (time.perf_counter() - w0)
+        finally:
+            node.close()
 
 
 def run(repeats: int | None = None, progress_factory=None) -> dict:
@@ -142,8 +206,8 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     for rate in (500.0, 1000.0):
         label = f"{rate:g} Hz"
         base = np.abs(plain_loop(rate, 3.0))
-        ex = np.abs(executor_loop(rate, traj, key, rt_priority=50))      # crp execute's default
-        normal = np.abs(executor_loop(rate, traj, key, rt_priority=None))
+        ex = np.abs(executor_loop(rate, traj, key, rt_priority=50)[0])      # crp execute's default
+        normal = np.abs(executor_loop(rate, traj, key, rt_priority=None)[0])
         figures.append(_fig(f"plain Python loop jitter at {label} (baseline)", base, "us"))
         figures.append(_fig(f"executor loop jitter at {label} (default: SCHED_FIFO 50 when permitted)", ex, "us"))
         figures.append(_fig(f"executor loop jitter at {label}, normal priority", normal, "us"))
@@ -152,9 +216,19 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         ratios.append(ratio(f"executor p99 jitter at {label}, normal priority (ms)", _pct(normal, 99) * 1e3))
         ratios.append(ratio(f"plain loop p99 jitter at {label} (ms)", _pct(base, 99) * 1e3))
         ratios.append(ratio(f"executor / plain loop p99 jitter at {label}", _pct(ex, 99) / max(_pct(base, 99), 1e-9)))
+        if rate == 500.0:
+            flooded, info = executor_loop(rate, traj, key, rt_priority=50, flood=True)
+            flooded = np.abs(flooded)
+            figures.append(_fig("executor loop jitter at 500 Hz under a 17 MB message flood", flooded, "us"))
+            ratios.append(ratio("executor p99 jitter at 500 Hz under a 17 MB flood (ms)", _pct(flooded, 99) * 1e3, 1.0,
+                                better="lower"))
+            ratios.append(ratio("17 MB flood: p99 jitter / same run without flood", _pct(flooded, 99) / max(_pct(ex, 99), 1e-9)))
+            flood_info = {**info, "fault": info["fault"]["kind"] if info.get("fault") else None}
+    cpu = idle_cpu(500.0, key)
+    ratios.append(ratio("idle executor CPU at 500 Hz (% of one core)", cpu * 100, 5.0, better="lower"))
     load = os.getloadavg()
     fifo = os.geteuid() == 0
-    return bench_result(BENCH, figures, ratios, load_average=[round(v, 2) for v in load],
+    return bench_result(BENCH, figures, ratios, load_average=[round(v, 2) for v in load], flood=flood_info,
                         realtime_priority="SCHED_FIFO 50 granted (root)" if fifo else "not permitted: normal priority",
                         notes="jitter = |actual - scheduled| tick start; the executor spins the last 0.2 ms "
                               "before each deadline; numbers depend on machine load (load_average)")

@@ -16,7 +16,8 @@ def register(sub, common) -> None:
                                    "robot's own limits, play it through the adapter and log everything. Runs until "
                                    "SIGINT/SIGTERM. See docs/service.md.")
     p.add_argument("--robot", default="seed001-tdcr", help="robot description (built-in name or .toml path)")
-    p.add_argument("--adapter", default="sim", help="sim | serial:PORT (default sim)")
+    p.add_argument("--adapter", default="sim", help="sim | serial:PORT | dynamixel:PORT (default sim); dynamixel "
+                   "takes servo ids and drum radius from the robot description ([drive], docs/ros.md)")
     p.add_argument("--id", help="executor id (default: random); part of the key expressions")
     p.add_argument("--log", default="executor.log", help="append-only log file (default ./executor.log)")
     p.add_argument("--rate", type=float, default=500.0, help="control rate in Hz (default 500)")
@@ -41,8 +42,8 @@ def register(sub, common) -> None:
                         "(default 0: off; link loss to the router is always a safe hold)")
     p.add_argument("--max-trajectory-bytes", type=int, default=8 << 20,
                    help="largest trajectory payload taken, bytes (default 8 MiB; checked before any parsing)")
-    p.add_argument("--idle-rate", type=float, default=50.0,
-                   help="control rate while holding (not moving), Hz (default 50; commands are taken at once)")
+    p.add_argument("--idle-rate", type=float, default=25.0,
+                   help="control rate while holding (not moving), Hz (default 25; commands are taken at once)")
     p.add_argument("--rt-priority", type=int, default=50,
                    help="SCHED_FIFO priority of the control thread when permitted (root/CAP_SYS_NICE), 0 = normal "
                         "priority (default 50; refused quietly without the right, noted in the log)")
@@ -102,7 +103,6 @@ def run(args) -> Output:
     for sig in (signal.SIGINT, signal.SIGTERM):
         signal.signal(sig, lambda *_: stop.set())
     node.start()
-    sys.setswitchinterval(0.0005)   # a Python thread holding the GIL yields to the control thread within 0.5 ms
     print(f"crp execute: ready: executor {executor.id} for {robot.name} on {args.adapter} at {args.rate:g} Hz, "
           f"log {args.log}{' (recovered after an unclean shutdown)' if executor.recovered else ''}; obeys operator "
           f"keys {', '.join(creds.trusted_operators.describe())}; signs state with {creds.executor.key_id}",
