@@ -32,6 +32,7 @@ from planner.service import keys
 from planner.service.config import ZenohOptions, close_quietly, open_session
 
 MAX_COMMAND_BYTES = 16 << 10
+CONNECT_WAIT_MS = 60_000
 
 
 class StatePublisher(threading.Thread):
@@ -113,7 +114,10 @@ class ExecutorNode:
         # zenoh itself drops a message over twice the intake's cap while it arrives, before it is
         # assembled (the link stays up); between the cap and twice it, the intake refuses it by
         # its size, with a record in the log
-        self.session = open_session(self.options, {"transport/link/rx/max_message_size": 2 * self.intake.max_bytes})
+        settings = {"transport/link/rx/max_message_size": 2 * self.intake.max_bytes}
+        if self.options.connect:
+            settings["connect/timeout_ms"] = CONNECT_WAIT_MS   # a daemon waits for its router to come up
+        self.session = open_session(self.options, settings)
         publisher = self.session.declare_publisher(keys.executor_state_key(robot, ex.id))
         self.states = StatePublisher(publisher, self.signer)
         self.states.start()

@@ -102,7 +102,8 @@ class PlanService:
 
     def start(self) -> "PlanService":
         self.pool.wait_ready()
-        self.session = open_session(self.config.zenoh)
+        # a daemon waits for its router to come up (a client, e.g. crp plan --remote, fails at once)
+        self.session = open_session(self.config.zenoh, {"connect/timeout_ms": 60_000} if self.config.zenoh.connect else None)
         for name in self.robots:
             self._queryables.append(self.session.declare_queryable(
                 keys.plan_key(name), lambda q, robot=name: self._on_query(q, robot)))
