@@ -173,8 +173,12 @@ class PlanClient:
                             code="timed_out")
 
     def publish_trajectory(self, robot: str, envelope: dict) -> None:
-        """Put a signed envelope on the robot's trajectory key (fire and forget)."""
-        self.session.put(keys.trajectory_key(robot), json.dumps(envelope, allow_nan=False).encode("utf-8"))
+        """Put a signed envelope on the robot's trajectory key (no acknowledgement: :meth:`deliver`
+        gets one); blocking congestion control, so zenoh does not drop it under load."""
+        import zenoh
+
+        self.session.put(keys.trajectory_key(robot), json.dumps(envelope, allow_nan=False).encode("utf-8"),
+                         congestion_control=zenoh.CongestionControl.BLOCK)
 
     def deliver(self, robot: str, executor_id: str, envelope: dict | bytes, timeout_s: float = 10.0) -> dict:
         """Hand a signed envelope to one executor and return its verdict (accepted, id, checksum

@@ -190,6 +190,47 @@ def test_a_stalled_control_loop_stops_in_a_safe_hold(tmp_path, circle):
     ex.close()
 
 
+class StallingSim(SimulatedAdapter):
+    """The digital twin, but its read blocks once for ``stall_s`` (a drive answering late)."""
+
+    def __init__(self, *args, stall_after: int, stall_s: float, **kw):
+        super().__init__(*args, **kw)
+        self.stall_after, self.stall_s = stall_after, stall_s
+
+    def read(self):
+        if self._reads == self.stall_after:
+            time.sleep(self.stall_s)
+        return super().read()
+
+
+@pytest.mark.parametrize("where", ["inside a tick (adapter)", "GIL held by another thread"])
+def test_the_real_loop_measures_a_stall_from_the_last_completed_tick(tmp_path, circle, where):
+    """The real control thread on the real clock: a stall inside a tick, or the GIL held for
+    ~0.3 s elsewhere in the process, ends in a safe hold (never erased by re-anchoring)."""
+    import threading
+
+    sim = StallingSim(ROBOT, "cc", stall_after=10 ** 9, stall_s=0.3)
+    ex = Executor(ROBOT, sim, log_path=str(tmp_path / "rt.log"), key=KEY, max_late_s=0.05, rt_priority=None)
+    ex.start()
+    try:
+        assert ex.submit(make_envelope(circle.to_dict(), KEY))["accepted"]
+        assert ex.command("start").result(timeout=5)["ok"]
+        deadline = time.monotonic() + 5
+        while ex.tau < 0.3 and time.monotonic() < deadline:
+            time.sleep(0.01)
+        if where.startswith("inside"):
+            sim.stall_after = sim._reads + 5
+        else:
+            big = "[" + "1," * 1_500_000 + "1]"
+            threading.Thread(target=json.loads, args=(big,)).start()   # C code: holds the GIL throughout
+        while ex.mode == "running" and time.monotonic() < deadline + 5:
+            time.sleep(0.01)
+        assert ex.mode == "fault" and ex.fault["kind"] == "stale", (ex.mode, ex.fault)
+        assert np.allclose(sim.stopped_at, ex.hold)
+    finally:
+        ex.close()
+
+
 class TensionLoopback(Adapter):
     """A tension-controlled drive that reaches its setpoint exactly (tests the tension rules)."""
 
