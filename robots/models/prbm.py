@@ -559,6 +559,10 @@ class PRBModel(WarmChainModel):
         self.pattern = pattern
         self.use_gravity = gravity
         self.c, self.ktheta = (np.array(v) for v in PATTERNS[pattern])
+        # Rao's Table 1 prints the link factors rounded (they sum to 0.999): normalise them so the
+        # chain of a subsegment is as long as the subsegment (the peer code does the same; taken as
+        # printed the whole robot is 0.1 % short, which is all of the gap to the peer's PRB unloaded)
+        self.c = self.c / self.c.sum()
         self.layout = self._make_layout(disks_per_section)
         self._build_chain()
 
