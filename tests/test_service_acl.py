@@ -288,8 +288,13 @@ def test_only_the_planner_puts_trajectories_and_only_executors_receive_them(net)
 def test_only_the_operator_commands_an_executor(net):
     executor, operator, planner, stranger = (net.open("executor"), net.open("operator"), net.open("planner"),
                                              net.open(net.stranger()))
+    # a declared querier, declared before the queryable: it sends only once the router has told it
+    # of a matching queryable (the same writer-side filtering as publishers)
+    querier = operator.declare_querier(CMD, timeout=1.0)
+    time.sleep(0.3)
     cmd = Answerer("executor")
     executor.declare_queryable(CMD, cmd)
+    assert _until(lambda: any(r.ok is not None for r in querier.get(payload=b"operator"))), "no answer to the querier"
     assert _query_until_answered(operator, CMD, b"operator") == [b"executor"]
     assert _answers(planner, CMD, b"planner", DENIED_S) == []
     assert _answers(stranger, CMD, b"stranger", DENIED_S) == []
@@ -326,10 +331,13 @@ def test_only_the_executor_publishes_state(net):
 def test_plan_queries_reach_the_planner_and_load_queries_come_only_from_it(net):
     planner, executor, operator, stranger = (net.open("planner"), net.open("executor"), net.open("operator"),
                                              net.open(net.stranger()))
+    load_querier = planner.declare_querier(LOAD, timeout=1.0)  # declared before the queryable
+    time.sleep(0.3)
     plan, load = Answerer("planner"), Answerer("executor")
     planner.declare_queryable(PLAN, plan)
     executor.declare_queryable(LOAD, load)
     assert _query_until_answered(operator, PLAN + "?ping", b"operator") == [b"planner"]
+    assert _until(lambda: any(r.ok is not None for r in load_querier.get(payload=b"planner"))), "no load answer"
     assert _query_until_answered(planner, LOAD, b"planner") == [b"executor"]
     assert _answers(operator, LOAD, b"operator", DENIED_S) == []
     assert _answers(stranger, LOAD, b"stranger", DENIED_S) == []
@@ -358,7 +366,8 @@ def test_liveliness_tokens_are_seen_and_cannot_be_forged(net):
 
     assert _until(lambda: alive(operator) == [TOKEN]), alive(operator)
     assert _until(lambda: alive(operator, "planner") == [f"{BASE}/planner/svc1"]), alive(operator, "planner")
-    assert _until(lambda: alive(planner) == [TOKEN]), alive(planner)
+    planner_query = net.open("planner")  # no liveliness subscriber in this session
+    assert _until(lambda: alive(planner_query) == [TOKEN]), alive(planner_query)
     time.sleep(0.3)
     assert alive(operator) == [TOKEN]   # the ghost tokens never show
     assert alive(operator, "planner") == [f"{BASE}/planner/svc1"]
