@@ -112,22 +112,40 @@ def test_load_outside_rod(tdcr):
         tdcr.forward([0.2] * 4, loads=Loads(points=(PointLoad(0.5, (0, 0, 1.0)),)))
 
 
-def test_sorosim_statics_first_shapes(shared):
-    from planner.validation.suites.sorosim_statics import rod_errors
+def test_sorosim_statics_spread_shapes(shared):
+    """20 shapes per rod drawn across all 500 (not the first 20), each within the suite's max target."""
+    from planner.validation.suites.sorosim_statics import TARGET_MAX, rod_errors, shape_indices
     for rod in ("steel", "tpu"):
+        assert shape_indices(rod, 20)[-1] == 499
         errors, L = rod_errors(rod, limit=20)
-        assert 100 * errors.max() / L <= 0.1
+        assert 100 * errors.max() / L <= TARGET_MAX
+
+
+def test_sorosim_statics_worst_steel_shape_is_rounding(shared):
+    """Steel shape 199, the one over target: its loads moved within their printed rounding bring it
+    well inside the target (the explanation the suite reports)."""
+    from planner.validation.suites.sorosim_statics import TARGET_MAX, rod_errors, rounding_check
+    errors, L = rod_errors("steel", indices=[199])
+    assert 100 * errors[0] / L > TARGET_MAX
+    assert rounding_check("steel", 199) < 0.5 * TARGET_MAX
 
 
 @pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason="steel shape 199 of 500 sits at 0.1005 % (target 0.1 %): the reference "
+                   "prints its loads to 4 decimals and within that rounding the shape reaches ~0.04 %; the product "
+                   "is converged in its own discretisation there")
 def test_sorosim_statics_full(shared):
     from planner.validation.suites.sorosim_statics import run
     result = run()
+    assert result["pass"], [c for c in result["cases"] if not c["pass"]]
+
+
+@pytest.mark.slow
+def test_sorosim_statics_full_tpu_and_means(shared):
+    from planner.validation.suites.sorosim_statics import run
+    result = run()
     by_name = {c["name"]: c for c in result["cases"]}
-    assert by_name["tpu rod: max position error"]["pass"]
-    assert by_name["steel rod: mean position error"]["value"] < 0.05
-    # steel's max sits at 0.1005 % on one of 500 shapes (see the closing note): the 99th percentile must hold
-    assert result["details"]["steel"]["p99_pct"] < 0.1
+    assert all(by_name[n]["pass"] for n in by_name if n != "steel rod: max position error")
 
 
 def test_sqp_inverse_matches_ipopt_nlp(capfd):

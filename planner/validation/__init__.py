@@ -68,6 +68,28 @@ def suite_result(suite: str, cases: list[dict], **extra: Any) -> dict:
     return out
 
 
+def spread(items, n: int) -> list:
+    """``n`` items drawn evenly across the whole of ``items`` (first and last included), for a
+    ``--quick`` subset that covers the set instead of its first ``n``."""
+    items = list(items)
+    if n >= len(items):
+        return items
+    if n <= 1:
+        return items[:1]
+    idx = sorted({round(k * (len(items) - 1) / (n - 1)) for k in range(n)})
+    return [items[i] for i in idx]
+
+
+def run_suite(name: str, quick: bool = False, progress_factory=None) -> dict:
+    """Run one suite; the result says whether it was the ``--quick`` subset (``"quick": true``) or
+    the full set, so a quick result is never mistaken for a full one."""
+    result = get_suite(name).run(progress_factory=progress_factory, quick=quick)
+    if not isinstance(result, dict) or "cases" not in result:
+        raise RequestError(f"suite {name} returned no cases")
+    result["quick"] = bool(quick)
+    return result
+
+
 def skipped(suite: str, reason: str) -> dict:
     """A suite whose reference data is absent: it does not pass, and says why."""
     return {"suite": suite, "pass": False, "skipped": reason, "cases": []}
