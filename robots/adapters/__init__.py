@@ -18,7 +18,8 @@ __all__ = ["Adapter", "AdapterFault", "Feedback", "open_adapter"]
 
 
 def open_adapter(spec: str, robot: Any, **options: Any) -> Adapter:
-    """``sim`` -> SimulatedAdapter; ``serial:PORT`` -> SerialAdapter (not yet connected)."""
+    """``sim`` -> SimulatedAdapter; ``serial:PORT`` -> SerialAdapter; ``dynamixel:PORT`` ->
+    DynamixelAdapter (servo ids and drum from the robot's description); none connected yet."""
     kind, _, arg = spec.partition(":")
     if kind == "sim":
         from robots.adapters.sim import SimulatedAdapter
@@ -31,4 +32,11 @@ def open_adapter(spec: str, robot: Any, **options: Any) -> Adapter:
 
         allowed = {"baud", "timeout_s", "actuation"}
         return SerialAdapter(arg, robot, **{k: v for k, v in options.items() if k in allowed})
-    raise ModelInputError(f"adapter {spec!r}: unknown; allowed: sim, serial:PORT")
+    if kind == "dynamixel":
+        if not arg:
+            raise ModelInputError("adapter 'dynamixel': give the port, e.g. dynamixel:/dev/ttyUSB0")
+        from robots.adapters.dynamixel import DynamixelAdapter
+
+        allowed = {"baud", "timeout_s", "control"}
+        return DynamixelAdapter(arg, robot, **{k: v for k, v in options.items() if k in allowed})
+    raise ModelInputError(f"adapter {spec!r}: unknown; allowed: sim, serial:PORT, dynamixel:PORT")

@@ -51,6 +51,32 @@ TENDON = {
     "max_acceleration": Field(float, required=False, unit="m/s^2", check="positive"),
     "stiffness": Field(float, required=False, unit="N/m", check="positive",
                        doc="axial stiffness of the tendon and its drive (displacement actuation)"),
+    "servo_id": Field(int, required=False, check=(0, 252),
+                      doc="id of the smart servo (Dynamixel) that drives this tendon; see [drive]"),
+    "servo_reverse": Field(bool, required=False, default=False,
+                           doc="the servo shortens this tendon when its position decreases"),
+}
+
+DRIVE = {
+    "drum_radius": Field(float, required=False, unit="m", check="positive",
+                         doc="radius of the drum/pulley the tendon winds on: displacement = radius x servo angle"),
+    "control": Field(str, required=False, choices=("position", "current"),
+                     doc="servo operating mode; default: current for tension actuation, position for displacement"),
+    "baud": Field(int, required=False, default=1000000, check="positive", doc="bus baud rate"),
+    "ticks_per_rev": Field(int, required=False, default=4096, check="positive",
+                           doc="position resolution (X series: 4096)"),
+    "zero_position": Field(int, required=False, default=2048,
+                           doc="servo position (ticks) at zero tendon displacement"),
+    "current_unit": Field(float, required=False, default=0.00269, unit="A", check="positive",
+                          doc="A per Present/Goal Current unit (XM430: 2.69 mA)"),
+    "torque_constant": Field(float, required=False, unit="N m/A", check="positive",
+                             doc="servo torque per ampere (current control: tension = kt I / radius)"),
+    "latency_timer_ms": Field(float, required=False, default=16.0, unit="ms", check="positive",
+                              doc="USB-serial latency timer (FTDI default 16 ms; 1 ms when set so): a servo "
+                                  "answer times out after 2 x this + 2 ms + transfer"),
+    "torque_off_on_stop": Field(bool, required=False, default=True,
+                                doc="a safe stop (fault, e-stop, shutdown) holds the last setpoint, then turns "
+                                    "torque off; false keeps torque on, holding"),
 }
 
 DISK = {
@@ -79,6 +105,7 @@ SCHEMA = {
     "disks": TableList(DISK),
     "actuation": Table(ACTUATION, required=False),
     "effects": Table(EFFECTS, required=False),
+    "drive": Table(DRIVE, required=False, doc="how the tendons are driven (hardware adapters read it)"),
 }
 
 
@@ -143,6 +170,8 @@ class Tendon:
     max_velocity: float | None
     max_acceleration: float | None
     stiffness: float | None
+    servo_id: int | None = None
+    servo_reverse: bool = False
 
     def routing(self, s: float | np.ndarray) -> np.ndarray:
         """Position of the tendon in the cross-section frame at arc length s: shape (..., 2)."""
@@ -164,6 +193,7 @@ class TendonRobot(RobotBase):
     disks: tuple[Disk, ...] = ()
     actuation: str = "tension"
     effects: dict = field(default_factory=dict)
+    drive: dict = field(default_factory=dict)   # [drive], defaults filled (empty-valued when absent)
 
     @property
     def length(self) -> float:
@@ -236,6 +266,9 @@ def _build(data: dict, ctx: Context) -> TendonRobot:
     names = [t.name for t in tendons]
     if len(set(names)) != len(names):
         raise ctx.fail("tendons", f"tendon names must be unique, got {names}")
+    ids = [t.servo_id for t in tendons if t.servo_id is not None]
+    if len(set(ids)) != len(ids):
+        raise ctx.fail("tendons", f"servo_id values must be unique, got {ids}")
     disks = []
     for i, d in enumerate(data["disks"]):
         require(d["s"] <= backbone.length + 1e-12, Context(ctx.source, [f"disks[{i}]"]), "s",
@@ -246,7 +279,7 @@ def _build(data: dict, ctx: Context) -> TendonRobot:
         name=data["name"], kind=data["kind"], description=data["description"], source=data["source"],
         gravity=tuple(data["gravity"]), raw=data, backbone=backbone, tendons=tuple(tendons),
         disks=tuple(sorted(disks, key=lambda d: d.s)), actuation=data["actuation"]["mode"],
-        effects=effects,
+        effects=effects, drive=dict(data["drive"]),
     )
 
 
