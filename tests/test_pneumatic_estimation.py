@@ -135,5 +135,15 @@ def test_validate_stiff_flop_quick_json():
     assert data["suite"] == "stiff-flop"
     groups = {c["group"] for c in data["cases"]}
     assert groups == {"chamber laws", "discretisation", "implementation", "force estimation", "inverse"}
-    passed = {c["name"]: c["pass"] for c in data["cases"]}
-    assert all(v for k, v in passed.items() if not k.startswith("force estimation"))
+    assert data["quick"] is True
+    assert data["pass"], [c["name"] for c in data["cases"] if not c["pass"]]   # force estimation included
+
+
+def test_force_estimation_main_variant_meets_target(robot):
+    """The suite's main variant (markers + EM tip + base F/T) on friction-indenter data from a
+    400-section model: one sample per location, each within the suite's 0.05 N target."""
+    from planner.validation.suites import stiff_flop
+    cases, info = stiff_flop._force_cases(robot, 1, None)
+    assert all(c["pass"] for c in cases), [(c["name"], c["value"]) for c in cases if not c["pass"]]
+    assert set(info[stiff_flop.NO_FT]) == set(stiff_flop.LOCATIONS)
+    assert all(v["mean_cramer_rao_std_N"] > 0 for v in info[stiff_flop.NO_FT].values())

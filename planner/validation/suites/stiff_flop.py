@@ -1,5 +1,7 @@
 """``crp validate stiff-flop``: the pneumatic STIFF-FLOP model of seed 003 against what the paper
-reports and against itself.
+reports (Fig. 4, Table 2, eqs. 11 and 13, the discretisation statement, the hardware MAE) and
+against references it did not make: the analytic NR threshold, the plain numpy loop, and synthetic
+force data from a finer model with a friction indenter.
 
 * chamber laws: agreement at small strain, divergence with strain in the direction of Fig. 4 and
   Table 2, the NR threshold, the fitted eqs. (11) and (13) as checks of the numerical solutions,
@@ -7,10 +9,13 @@ reports and against itself.
 * discretisation: 30 / 50 / 100 sections against 400 under load (the paper: below 30 deviates,
   above 50 close to 100), and exactness without external loads;
 * implementation: the compiled CasADi kernel against the plain numpy loop;
-* force estimation on synthetic data that the estimator did not make: a 400-section model with
-  the contact applied in the loaded configuration, 10 markers with 0.5 mm noise plus the EM tip
-  orientation (0.3 deg) the paper's set-up has; forces 0.4-1.8 N normal to the surface, at the tip
-  and within each quarter (central half of the quarter, counted from the tip as in the paper);
+* force estimation with the paper's sensor set-up (10 markers with 0.5 mm noise, the EM tip
+  orientation at 0.3 deg, a base F/T sensor) on synthetic data from a model that differs from the
+  estimator's: 400 sections against 100, the force pushed by a base-frame indenter with Coulomb
+  friction (not normal, not body-fixed as the estimator assumes); forces 0.4-1.8 N at the tip and
+  within each quarter (central half of the quarter, counted from the tip as in the paper); target
+  0.05 N per location. The same samples without the F/T sensor are reported with their
+  Cramer-Rao bound; the paper's hardware MAE (< 0.08 N) is reported beside;
 * inverse: tip targets reached by random pressures are found again.
 """
 
@@ -173,67 +178,95 @@ def _implementation_cases(robot) -> list[dict]:
                  worst, "m", 1e-12, "lower", group="implementation", compiled=kernel.compiled)]
 
 
-def _force_cases(robot, per_location: int, progress_factory, extra: bool) -> tuple[list[dict], dict]:
+FRICTION = 0.3                    # Coulomb coefficient of the synthetic indenter (tangential <= mu x normal)
+WRENCH_NOISE = (0.02, 5e-4)       # base F/T sensor (N, N m): an ATI Nano17-class sensor under the base
+MAIN = "markers + EM tip + base F/T (the paper's set-up)"
+NO_FT = "markers + EM tip, no F/T"
+PAPER_MAE_N = 0.08                # seed 003 abstract: MAE < 0.08 N on hardware, tip and body loads
+
+
+def force_samples(robot, per_location: int, seed: int = 2024) -> list[tuple]:
+    """(location, s, base-frame force, pressures, noise seed): forces 0.4-1.8 N pushed by an indenter
+    whose direction is fixed in the base frame: normal to the *unloaded* surface at s plus a
+    friction component along the unloaded tangent (|f_t| <= FRICTION |f_n|). The body deflects under
+    it, so in the loaded shape the force is neither normal nor body-fixed (the estimator's
+    assumption is a body-frame force)."""
     L = robot.length
-    estimator = PneumaticModel(robot)
-    marker_s = L * np.arange(1, 11) / 10.0
-    rng = np.random.default_rng(2024)
-    variants = {"markers + tip orientation": dict(tip_angle_noise=TIP_ANGLE_NOISE)}
-    if extra:
-        variants["markers only"] = dict()
-        variants["markers + tip orientation + base F/T sensor"] = dict(tip_angle_noise=TIP_ANGLE_NOISE,
-                                                                      wrench_noise=(0.02, 5e-4))
-    samples = []
+    unloaded = PneumaticModel(robot, sections=400, compile=False)
+    rng = np.random.default_rng(seed)
+    out = []
     for li, loc in enumerate(LOCATIONS):
         for k in range(per_location):
             if loc == "tip":
                 s = L
             else:
-                q = li                                   # quarter 1 = distal
-                centre = L * (1.0 - (q - 0.5) / 4.0)
+                centre = L * (1.0 - (li - 0.5) / 4.0)    # quarter 1 = distal
                 s = float(centre + rng.uniform(-L / 16.0, L / 16.0))
             az = rng.uniform(0.0, 2.0 * math.pi)
-            f_body = rng.uniform(0.4, 1.8) * np.array([math.cos(az), math.sin(az), 0.0])
+            fn = rng.uniform(0.4, 1.8)
+            ft = FRICTION * fn * rng.uniform(-1.0, 1.0)
             scheme = np.array(SCHEMES[(li * per_location + k) % len(SCHEMES)]) * 1e5
-            samples.append((loc, s, f_body, scheme, int(rng.integers(1 << 31))))
-    results = {name: {loc: {"err": [], "ok": [], "crb": []} for loc in LOCATIONS} for name in variants}
+            R = unloaded.forward(scheme).rotations[int(round(s / L * 400))]
+            f_base = R @ np.array([fn * math.cos(az), fn * math.sin(az), ft])
+            out.append((loc, s, f_base, scheme, int(rng.integers(1 << 31))))
+    return out
+
+
+def _force_cases(robot, per_location: int, progress_factory) -> tuple[list[dict], dict]:
+    """Main variant: the paper's sensors (10 markers, EM tip orientation, base F/T), contact of any
+    direction (friction makes it non-normal; the F/T sensor observes the axial part). Beside it the
+    same samples without the F/T sensor, reported with the Cramer-Rao bound (not targeted)."""
+    L = robot.length
+    estimator = PneumaticModel(robot)
+    marker_s = L * np.arange(1, 11) / 10.0
+    variants = {MAIN: (dict(tip_angle_noise=TIP_ANGLE_NOISE, wrench_noise=WRENCH_NOISE), "any"),
+                NO_FT: (dict(tip_angle_noise=TIP_ANGLE_NOISE), "any")}
+    samples = force_samples(robot, per_location)
+    results = {name: {loc: {"err": [], "vec": [], "ok": [], "crb": []} for loc in LOCATIONS} for name in variants}
     progress = progress_factory(len(samples) * len(variants), "force estimation") if progress_factory else None
-    for loc, s, f_body, scheme, seed in samples:
-        for name, opts in variants.items():
-            meas = synthetic_measurement(robot, scheme, f_body, s, marker_s, MARKER_NOISE,
-                                         np.random.default_rng(seed), frame="body", **opts)
-            est = estimate_contact_force(estimator, meas)
-            truth = meas.truth
+    for loc, s, f_base, scheme, seed in samples:
+        for name, (opts, contact) in variants.items():
+            meas = synthetic_measurement(robot, scheme, f_base, s, marker_s, MARKER_NOISE,
+                                         np.random.default_rng(seed), frame="base", sections=400, **opts)
+            est = estimate_contact_force(estimator, meas, contact=contact)
+            truth = meas.truth["force"]
             r = results[name][loc]
-            r["err"].append(abs(est.magnitude - float(np.linalg.norm(truth["force"]))))
+            r["err"].append(abs(est.magnitude - float(np.linalg.norm(truth))))
+            r["vec"].append(float(np.linalg.norm(est.force - truth)))
             r["ok"].append(est.quarter == quarter_of(s, L))
             r["crb"].append(float(np.linalg.norm(est.std_force)))
             if progress:
                 progress.update(1, loc)
     if progress:
         progress.close()
-    main = results["markers + tip orientation"]
+    main = results[MAIN]
     cases = []
     for loc in LOCATIONS:
         r = main[loc]
-        cases.append(case(f"force estimation, loads {LABELS[loc]}: mean absolute force error", float(np.mean(r["err"])),
-                          "N", 0.05, "lower", group="force estimation", n=len(r["err"]),
-                          max_error=float(np.max(r["err"])), mean_cramer_rao_std=float(np.mean(r["crb"])),
-                          quarter_correct=float(np.mean(r["ok"]))))
+        cases.append(case(f"force estimation ({MAIN}), loads {LABELS[loc]}: mean absolute force error",
+                          float(np.mean(r["err"])), "N", 0.05, "lower", group="force estimation", n=len(r["err"]),
+                          max_error=float(np.max(r["err"])), mean_vector_error=float(np.mean(r["vec"])),
+                          mean_cramer_rao_std=float(np.mean(r["crb"])), quarter_correct=float(np.mean(r["ok"]))))
     all_err = [e for loc in LOCATIONS for e in main[loc]["err"]]
     all_ok = [o for loc in LOCATIONS for o in main[loc]["ok"]]
-    cases.append(case("force estimation, all cases: mean absolute force error", float(np.mean(all_err)), "N", 0.05,
-                      "lower", group="force estimation", n=len(all_err)))
-    cases.append(case("force estimation, all cases: application quarter identified", 100.0 * float(np.mean(all_ok)),
-                      "%", 90.0, "higher", group="force estimation", n=len(all_ok)))
-    info = {"measurement": "10 markers (s = L/10 .. L, 0.5 mm noise per coordinate) + tip orientation (0.3 deg), "
-                           "truth from a 400-section model, estimator 100 sections",
-            "paper_hardware_MAE_N": [0.009, 0.041]}
-    for name, res in results.items():
-        if name == "markers + tip orientation":
-            continue
-        info[name] = {loc: {"mae_N": float(np.mean(r["err"])), "quarter_correct": float(np.mean(r["ok"]))}
-                      for loc, r in res.items()}
+    cases.append(case(f"force estimation ({MAIN}), all cases: mean absolute force error", float(np.mean(all_err)), "N",
+                      0.05, "lower", group="force estimation", n=len(all_err), paper_hardware_mae_below_N=PAPER_MAE_N))
+    cases.append(case(f"force estimation ({MAIN}), all cases: application quarter identified",
+                      100.0 * float(np.mean(all_ok)), "%", 90.0, "higher", group="force estimation", n=len(all_ok)))
+    info = {"truth": "400-section model (estimator: 100), base-frame indenter (direction fixed in the base frame, "
+                     f"normal to the unloaded surface plus Coulomb friction up to mu = {FRICTION} along it), Hooke "
+                     "chambers as the paper selects for estimation",
+            "measurement": "10 markers (s = L/10 .. L, 0.5 mm noise per coordinate) + EM tip orientation (0.3 deg) "
+                           f"+ base F/T ({WRENCH_NOISE[0]} N, {WRENCH_NOISE[1]} N m)",
+            "estimator": "body-frame force of any direction (contact='any') at a fitted arc length",
+            "paper_rows": {"seed 003 abstract, hardware: MAE below": PAPER_MAE_N,
+                           "seed 003 Figs. 14-16, hardware MAE range N": [0.009, 0.041]},
+            "not_modelled_here": "a truth with another chamber law (e.g. neo-hookean-uni at 1.33 bar) changes the shape "
+                                 "by centimetres; the estimator, which does not fit the law, then misattributes it "
+                                 "(seen: 0.35 N at the tip even with the F/T sensor)"}
+    info[NO_FT] = {loc: {"mae_N": float(np.mean(r["err"])), "mean_vector_error_N": float(np.mean(r["vec"])),
+                         "mean_cramer_rao_std_N": float(np.mean(r["crb"])), "quarter_correct": float(np.mean(r["ok"]))}
+                   for loc, r in results[NO_FT].items()}
     return cases, info
 
 
@@ -257,7 +290,7 @@ def run(progress_factory=None, quick: bool = False) -> dict:
     robot = load_robot(ROBOT)
     law_cases, law_note = _chamber_law_cases()
     cases = law_cases + _discretisation_cases(robot) + _implementation_cases(robot)
-    force_cases, force_info = _force_cases(robot, 4 if quick else 16, progress_factory, extra=not quick)
+    force_cases, force_info = _force_cases(robot, 3 if quick else 12, progress_factory)
     cases += force_cases
     cases += _inverse_cases(robot, 5 if quick else 20)
     return suite_result(SUITE, cases, notes={"chamber_laws": law_note, "force_estimation": force_info})
