@@ -270,7 +270,9 @@ def test_two_services_behind_a_router_one_killed_queries_keep_being_answered():
             workers = [threading.Thread(target=traffic) for _ in range(3)]   # queries in flight during the kill
             for w in workers:
                 w.start()
-            time.sleep(1.5)
+            deadline = time.monotonic() + 60     # a loaded CI machine answers the first plans slowly
+            while len(answered_by) < 2 and time.monotonic() < deadline:
+                time.sleep(0.1)
             busiest = max(answered_by, key=answered_by.get)
             killed = services[int(busiest[3:])]
             killed.kill_group()                       # SIGKILL the service that was answering, and its worker
