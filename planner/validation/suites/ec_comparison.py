@@ -16,6 +16,12 @@ bending planes at constant pitch theta_max by three command sequences of tendon 
 Every sequence is then played on the same simulated robot (Cosserat statics under displacement
 control: tendon stiffness, slack) and scored: peak-to-peak tip pitch, tip-speed uniformity over
 the circle (coefficient of variation of the tip step for equal steps in phi), smallest tension.
+
+Independent reference: none in data. Every command set is played on the planner's own Cosserat
+model of the hose, so the cases are the experiment's *ordering* in simulation, not a fidelity
+claim. The paper's measured numbers (Figs. 5 and 7, IMU on the real hose: 27 deg peak-to-peak
+pitch under kinematics, 9 deg under EC) are reported beside the simulated ones in
+``paper_rows``; they are not targets.
 """
 
 from __future__ import annotations
@@ -150,7 +156,13 @@ def run(progress_factory=None, quick: bool = False) -> dict:
         case("planner: smallest tension >= preload", min(plan["min_tension_N"]), "N", PRELOAD * 0.99, "higher"),
         case("planner: tip-speed variation below EC's", plan["speed_cv_pct"], "%", ec["speed_cv_pct"], "lower"),
     ]
-    return suite_result(SUITE, cases, theta_max_deg=math.degrees(THETA_MAX), dl_meas_m=dl_meas,
+    paper_rows = [
+        {"quantity": "kinematics: peak-to-peak tip pitch", "paper_measured_deg": 27.0,
+         "simulated_deg": cc["pitch_p2p_deg"], "source": "seed 000, Fig. 5 (IMU on the hose)"},
+        {"quantity": "EC: peak-to-peak tip pitch", "paper_measured_deg": 9.0, "simulated_deg": ec["pitch_p2p_deg"],
+         "source": "seed 000, Fig. 7 (IMU on the hose)"},
+    ]
+    return suite_result(SUITE, cases, paper_rows=paper_rows, theta_max_deg=math.degrees(THETA_MAX), dl_meas_m=dl_meas,
                         ec_alpha=float(alpha), alpha_tuning=tuning, kinematics=cc, ec=ec, ec_alpha_1=ec1, planner=plan,
                         preload={"ec_rule_straight_retraction_m": 2 / 3 * dl_meas,
                                  "planner_straight_retraction_m": float(np.mean(straight)),

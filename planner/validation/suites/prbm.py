@@ -17,6 +17,14 @@ its default disk-guided tendons (straight between disks, partially constrained) 
 also contains the difference Rao plots as VC vs VCref, which vanishes as n grows: that is the
 Fig. 10 trend. The suite also checks the Cosserat reference
 against the exact solution (piecewise constant curvature sum(tau r)/EI) for the 16 tension sets.
+
+Independent references: SoRoSim's reference statics (all 500 shapes per rod in the full run, 20
+drawn across them with ``--quick``), the exact constant-curvature solution, and Rao's published
+numbers (rao_* fields). The product's Cosserat rod stands in for Rao's VCref; it is itself held to
+the peer's Cosserat and to SoRoSim by ``tdcr-modeling`` and ``sorosim-statics``. The disk-guided
+PRB (``tendons = "disks"``) is held to the peer's PRB, which makes the same tendon assumption, in
+``tdcr-modeling``; here it is compared with the fully constrained Cosserat only where Rao does
+(the Fig. 10 trend), and reported beside the robot cases.
 """
 
 from __future__ import annotations
@@ -186,7 +194,7 @@ def _robot_cases(progress) -> list[dict]:
 def _sorosim_cases(quick: bool, progress) -> list[dict]:
     """Passive rods against SoRoSim's reference statics (gravity plus mid and tip wrenches): the
     3R PRB backbone alone, against a solver it was not built from."""
-    from planner.validation import shared_path
+    from planner.validation import shared_path, spread
     from planner.validation.sorosim import ROD_FILES, read_statics
     from robots.models.loads import PointLoad
 
@@ -197,7 +205,7 @@ def _sorosim_cases(quick: bool, progress) -> list[dict]:
     for key, (stem, robot_name) in ROD_FILES.items():
         robot = load_robot(robot_name)
         _, shapes = read_statics(base / f"{stem}_dataStatics.csv")
-        shapes = shapes[: (20 if quick else 100)]
+        shapes = spread(shapes, 20) if quick else shapes     # full: all 500; quick: 20 across the set
         model = get_model("prbm", robot, disks_per_section=10)
         errors = []
         for c in shapes:

@@ -8,6 +8,13 @@
   takes K as a given; only an estimate of K from E, h, t and the U-shape length can carry the
   geometry): K falls with the hole distance d, rises strongly with the line width t (more than
   it falls with d) and hardly depends on the inner radius.
+
+Independent reference: seed 002's measured Fig. 7 values (K identified from the authors' printed
+prototypes), which the trend cases compare with, and which ``paper_rows`` puts beside the
+product's beam-theory K at the ends of each sweep. The identification cases are an estimator
+check, not a fidelity claim: the angles come from the same PRB model whose K is identified (the
+authors' measured angles are not published), so they show that Algorithm 1 recovers K under
+0.5 deg noise, nothing about how well the PRB fits a real backbone.
 """
 
 from __future__ import annotations
@@ -58,13 +65,14 @@ def _identification_cases(draws: int, progress) -> list[dict]:
             progress.update(1, name)
         errors = np.array(errors)
         rms = float(np.sqrt(np.mean(errors**2)) * 100)
-        cases.append(case(f"{name}: K from noisy angles (sigma {NOISE_DEG} deg, 3 forces), RMS error over "
-                          f"{draws} draws", rms, "%", 2.0, "lower", max_error_pct=float(np.max(np.abs(errors)) * 100),
+        cases.append(case(f"{name}: estimator check (angles from the same PRB): K from noisy angles (sigma "
+                          f"{NOISE_DEG} deg, 3 forces), RMS error over {draws} draws", rms, "%", 2.0, "lower", max_error_pct=float(np.max(np.abs(errors)) * 100),
                           within_2pct=float(np.mean(np.abs(errors) <= 0.02)), true_K_Nmm_per_rad=K * 1e3,
                           forces_N=forces.tolist()))
         # noise-free: Algorithm 1 must return the generating K to solver precision
         exact = identify_spring_constant(model, forces, clean).params["spring_constant"] / K - 1.0
-        cases.append(case(f"{name}: K from exact angles, relative error", abs(exact) * 100, "%", 1e-4, "lower"))
+        cases.append(case(f"{name}: estimator check: K from the PRB's exact angles, relative error", abs(exact) * 100,
+                          "%", 1e-4, "lower"))
     return cases
 
 
@@ -113,4 +121,18 @@ def run(progress_factory=None, quick: bool = False) -> dict:
     draws = 5 if quick else 20
     progress = progress_factory(draws * len(PROTOTYPES), "K identification") if progress_factory else null_progress()
     cases = _identification_cases(draws, progress) + _monotone_cases() + _trend_cases()
-    return suite_result(SUITE, cases, noise_deg=NOISE_DEG, fig7_base=BASE)
+    return suite_result(SUITE, cases, noise_deg=NOISE_DEG, fig7_base=BASE, paper_rows=paper_rows())
+
+
+def paper_rows() -> list[dict]:
+    """Seed 002's Fig. 7 values (read from its text) beside the beam-theory K at the same points;
+    reported, not targeted (the beam estimate is only meant to carry the trends)."""
+    rows = []
+    for var, (lo, hi), (a, b) in (("d", PAPER["d"], (0.008, 0.016)), ("t", PAPER["t"], (0.0008, 0.0016)),
+                                  ("r_inner", PAPER["r_inner"], (0.0022, 0.0030))):
+        for x, paper in ((a, lo), (b, hi)):
+            args = {"d": BASE["d"], "t": BASE["t"], "r_inner": BASE["r_inner"], var: x}
+            rows.append({"figure": f"Fig. 7 ({var} = {x * 1e3:g} mm)", "paper_K_Nmm_per_rad": paper,
+                         "simulated_K_Nmm_per_rad": beam_K(args["d"], args["t"], args["r_inner"]) * 1e3,
+                         "source": "seed 002 text on Fig. 7 (approximate values; r_inner: the 200-250 band)"})
+    return rows
