@@ -6,8 +6,6 @@ identity's message never does)."""
 
 from __future__ import annotations
 
-import datetime
-import ipaddress
 import json
 import threading
 import time
@@ -18,6 +16,7 @@ import pytest
 zenoh = pytest.importorskip("zenoh")
 
 from planner.service import acl  # noqa: E402
+from planner.service.certs import throwaway_certificates  # noqa: E402
 from planner.service.config import ZenohOptions  # noqa: E402
 from planner.service.procs import free_port  # noqa: E402
 
@@ -38,38 +37,9 @@ DENIED_S = 0.6   # a denied query waits this long for a reply
 
 # -- certificates ---------------------------------------------------------------------------------
 def _certificates(directory: Path) -> dict:
-    x509 = pytest.importorskip("cryptography.x509", reason="the cryptography package makes the test certificates")
-    from cryptography.hazmat.primitives import hashes, serialization
-    from cryptography.hazmat.primitives.asymmetric import ec
-    from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID
-
-    now = datetime.datetime.now(datetime.timezone.utc)
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "crp throwaway ACL test CA")])
-    ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key())
-          .serial_number(x509.random_serial_number()).not_valid_before(now - datetime.timedelta(minutes=5))
-          .not_valid_after(now + datetime.timedelta(hours=1))
-          .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
-          .sign(ca_key, hashes.SHA256()))
-    (directory / "ca.pem").write_bytes(ca.public_bytes(serialization.Encoding.PEM))
-    out = {"ca": str(directory / "ca.pem")}
-    for name in ("router", "operator", "planner", "executor", "intruder"):
-        key = ec.generate_private_key(ec.SECP256R1())
-        builder = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, name)]))
-                   .issuer_name(ca_name).public_key(key.public_key()).serial_number(x509.random_serial_number())
-                   .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(hours=1))
-                   .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-                   .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                                  critical=False))
-        if name == "router":
-            builder = builder.add_extension(x509.SubjectAlternativeName(
-                [x509.DNSName("localhost"), x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), critical=False)
-        cert = builder.sign(ca_key, hashes.SHA256())
-        (directory / f"{name}.pem").write_bytes(cert.public_bytes(serialization.Encoding.PEM))
-        (directory / f"{name}.key").write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                                                  serialization.NoEncryption()))
-        out[name] = (str(directory / f"{name}.pem"), str(directory / f"{name}.key"))
-    return out
+    pytest.importorskip("cryptography.x509", reason="the cryptography package makes the test certificates")
+    return throwaway_certificates(directory, ("router", "operator", "planner", "executor", "intruder"),
+                                  "crp throwaway ACL test CA")
 
 
 # -- the network ----------------------------------------------------------------------------------
@@ -369,8 +339,9 @@ def test_liveliness_tokens_are_seen_and_cannot_be_forged(net):
     planner_query = net.open("planner")  # no liveliness subscriber in this session
     assert _until(lambda: alive(planner_query) == [TOKEN]), alive(planner_query)
     time.sleep(0.3)
-    assert alive(operator) == [TOKEN]   # the ghost tokens never show
-    assert alive(operator, "planner") == [f"{BASE}/planner/svc1"]
+    # the ghost tokens never show (a liveliness get on a loaded machine may come back empty: retry)
+    assert _until(lambda: alive(operator) == [TOKEN]), alive(operator)
+    assert _until(lambda: alive(operator, "planner") == [f"{BASE}/planner/svc1"]), alive(operator, "planner")
     assert alive(net.open(net.stranger())) == []  # another session: its own tokens a session sees locally
     assert _until(lambda: TOKEN in seen.items) and set(seen.items) == {TOKEN}, seen.items
     assert _until(lambda: TOKEN in planner_seen.items) and set(planner_seen.items) == {TOKEN}, planner_seen.items

@@ -1,56 +1,21 @@
 """Service, executor and client over zenoh mutual TLS on loopback, with a throwaway CA and
 certificate generated here; a client without a certificate gets nothing."""
 
-import datetime
-import ipaddress
-
 import pytest
 
 from planner.auth import throwaway_keys
 from planner.client import PlanClient, StateWatcher
+from planner.service.certs import throwaway_certificates
 from planner.service.config import ZenohOptions
 from planner.service.procs import free_port, start_executor, start_service
-
-x509 = pytest.importorskip("cryptography.x509", reason="the cryptography package makes the test certificates")
-from cryptography.hazmat.primitives import hashes, serialization  # noqa: E402
-from cryptography.hazmat.primitives.asymmetric import ec  # noqa: E402
-from cryptography.x509.oid import ExtendedKeyUsageOID, NameOID  # noqa: E402
 
 KEYS = throwaway_keys()
 
 
-def _write_key(key, path):
-    path.write_bytes(key.private_bytes(serialization.Encoding.PEM, serialization.PrivateFormat.PKCS8,
-                                       serialization.NoEncryption()))
-
-
 def make_certificates(directory):
     """CA + one leaf certificate for localhost/127.0.0.1 usable as server and client."""
-    now = datetime.datetime.now(datetime.timezone.utc)
-    ca_key = ec.generate_private_key(ec.SECP256R1())
-    ca_name = x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "crp throwaway test CA")])
-    ca = (x509.CertificateBuilder().subject_name(ca_name).issuer_name(ca_name).public_key(ca_key.public_key())
-          .serial_number(x509.random_serial_number()).not_valid_before(now - datetime.timedelta(minutes=5))
-          .not_valid_after(now + datetime.timedelta(hours=1))
-          .add_extension(x509.BasicConstraints(ca=True, path_length=None), critical=True)
-          .add_extension(x509.KeyUsage(digital_signature=True, key_cert_sign=True, crl_sign=True, content_commitment=False,
-                                       key_encipherment=False, data_encipherment=False, key_agreement=False,
-                                       encipher_only=False, decipher_only=False), critical=True)
-          .sign(ca_key, hashes.SHA256()))
-    leaf_key = ec.generate_private_key(ec.SECP256R1())
-    leaf = (x509.CertificateBuilder().subject_name(x509.Name([x509.NameAttribute(NameOID.COMMON_NAME, "localhost")]))
-            .issuer_name(ca_name).public_key(leaf_key.public_key()).serial_number(x509.random_serial_number())
-            .not_valid_before(now - datetime.timedelta(minutes=5)).not_valid_after(now + datetime.timedelta(hours=1))
-            .add_extension(x509.SubjectAlternativeName([x509.DNSName("localhost"),
-                                                        x509.IPAddress(ipaddress.ip_address("127.0.0.1"))]), critical=False)
-            .add_extension(x509.BasicConstraints(ca=False, path_length=None), critical=True)
-            .add_extension(x509.ExtendedKeyUsage([ExtendedKeyUsageOID.SERVER_AUTH, ExtendedKeyUsageOID.CLIENT_AUTH]),
-                           critical=False)
-            .sign(ca_key, hashes.SHA256()))
-    (directory / "ca.pem").write_bytes(ca.public_bytes(serialization.Encoding.PEM))
-    (directory / "cert.pem").write_bytes(leaf.public_bytes(serialization.Encoding.PEM))
-    _write_key(leaf_key, directory / "key.pem")
-    return {k: str(directory / f"{k}.pem") for k in ("ca", "cert", "key")}
+    certs = throwaway_certificates(directory, ("localhost",), "crp throwaway test CA")
+    return {"ca": certs["ca"], "cert": certs["localhost"][0], "key": certs["localhost"][1]}
 
 
 def test_plan_publish_and_execute_over_mutual_tls(tmp_path):
