@@ -128,12 +128,13 @@ def test_pause_resume_estop_over_zenoh(tmp_path, circle):
         rig.close()
 
 
-def test_sigkill_mid_trajectory_keeps_the_log_and_restarts_safe(tmp_path, circle):
+def test_sigkill_mid_trajectory_keeps_the_log_and_restarts_safe(tmp_path):
+    slow_circle = plan(PlanRequest.from_dict({**CIRCLE, "duration": 8.0}))   # still running when killed, even on a loaded machine
     rig = Rig(tmp_path, "ex3")
     try:
-        rig.send(make_envelope(circle.to_dict(), KEY))
+        rig.send(make_envelope(slow_circle.to_dict(), KEY))
         rig.client.command(ROBOT, "ex3", "start")
-        state = rig.watch.wait_for(lambda m: (m.get("progress") or 0) > 0.5, 30)
+        state = rig.watch.wait_for(lambda m: (m.get("progress") or 0) > 0.2, 30)
         assert state and state["log"]["synced_seq"] > 0
         time.sleep(0.3)                                   # let the sync thread pass again
         synced = rig.watch.last["log"]["synced_seq"]

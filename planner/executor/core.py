@@ -25,6 +25,7 @@ Safety rules, each of which a test exercises:
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 import os
 import queue
@@ -128,53 +129,82 @@ def approach_move(start: np.ndarray, goal: np.ndarray, limits: ExecutorLimits, r
     return t, start[None, :] + shape[:, None] * (goal - start)[None, :]
 
 
+@dataclass
+class ExecutorConfig:
+    """How an executor runs (everything but the robot, the adapter, the log and the keys).
+    ``crp execute`` fills it from its flags; tests and the digital twin from keywords."""
+
+    executor_id: str | None = None       # default: random; part of the key expressions
+    rate_hz: float = 500.0               # control rate while moving
+    idle_rate_hz: float = 25.0           # while holding (commands wake the loop at once)
+    state_every: int = 1                 # state message every N ticks (the publisher caps at 100 Hz)
+    idle_log_every: int = 50             # tick record every N ticks while holding
+    ramp_s: float | None = None          # pause/stop ramp (default 0.05 s or what the acceleration needs)
+    max_age_s: float = 300.0             # trajectories issued longer ago are refused
+    max_clock_skew_s: float = 60.0       # ... and those issued further in the future
+    max_late_s: float = 0.05             # a stall beyond this while moving is a safe hold
+    sync_interval_s: float = 0.1         # log fsync period
+    closed_loop: bool = False            # correct setpoints from the measured tip
+    correction_every: int = 10
+    correction_gain: float = 0.5
+    spin_s: float = 0.0002               # spin the last part of each period instead of sleeping
+    allow_unsigned: bool = False         # tests only: play trajectories without a signature
+    realtime: bool = True                # False: virtual clock (tests, digital twin)
+    rt_priority: int | None = None       # SCHED_FIFO priority of the control thread, when permitted
+    anonymous_estop: bool = False        # obey an unsigned e-stop
+    command_window_s: float = 30.0       # signed commands accepted within +- this of our clock
+    heartbeat_timeout_s: float = 0.0     # > 0: no operator heartbeat this long while moving = safe hold
+
+    def check(self) -> "ExecutorConfig":
+        if not 0 < self.rate_hz <= 20000:
+            raise ValueError(f"control rate {self.rate_hz} Hz: expected (0, 20000] Hz")
+        return self
+
+
 class Executor:
-    """One robot, one adapter, one log. See the module docstring for the rules."""
+    """One robot, one adapter, one log. See the module docstring for the rules. ``config`` (or
+    its fields as keywords) says how it runs."""
 
     def __init__(self, robot: Any, adapter: Adapter, *, log_path: str, key: bytes | None,
-                 executor_id: str | None = None, rate_hz: float = 500.0, limits: ExecutorLimits | None = None,
-                 publish: Callable[[dict], None] | None = None, state_every: int = 1, idle_log_every: int = 50,
-                 ramp_s: float | None = None, max_age_s: float = 300.0, max_clock_skew_s: float = 60.0,
-                 max_late_s: float = 0.05, sync_interval_s: float = 0.1, closed_loop: bool = False,
-                 correction_every: int = 10, correction_gain: float = 0.5, spin_s: float = 0.0002,
-                 allow_unsigned: bool = False, realtime: bool = True, rt_priority: int | None = None,
-                 operators: Verifier | None = None, anonymous_estop: bool = False, command_window_s: float = 30.0,
-                 heartbeat_timeout_s: float = 0.0, idle_rate_hz: float = 25.0) -> None:
-        if rate_hz <= 0 or rate_hz > 20000:
-            raise ValueError(f"control rate {rate_hz} Hz: expected (0, 20000] Hz")
+                 config: ExecutorConfig | None = None, limits: ExecutorLimits | None = None,
+                 publish: Callable[[dict], None] | None = None, operators: Verifier | None = None,
+                 **fields: Any) -> None:
+        cfg = dataclasses.replace(config or ExecutorConfig(), **fields).check()
+        self.config = cfg
         self.robot = robot
         self.adapter = adapter
         self.key = key
-        self.allow_unsigned = allow_unsigned
-        self.id = executor_id or uuid.uuid4().hex[:12]
-        self.rate_hz = float(rate_hz)
+        self.allow_unsigned = cfg.allow_unsigned
+        self.id = cfg.executor_id or uuid.uuid4().hex[:12]
+        self.rate_hz = float(cfg.rate_hz)
         self.period = 1.0 / self.rate_hz
         self.publish = publish          # None until a transport is attached: events wait in _early
         self._early: list[dict] = []
         self.boot = uuid.uuid4().hex[:12]   # tells a client this run's state messages from a previous run's
         self.operators = operators or Verifier("operator")
-        self.anonymous_estop = bool(anonymous_estop)
-        self.replay = ReplayGuard(command_window_s)
-        self.command_window_s = float(command_window_s)
-        self.heartbeat_timeout_s = float(heartbeat_timeout_s)
-        self.idle_period = 1.0 / max(1.0, min(float(idle_rate_hz), float(rate_hz)))
+        self.anonymous_estop = bool(cfg.anonymous_estop)
+        self.replay = ReplayGuard(cfg.command_window_s)
+        self.command_window_s = float(cfg.command_window_s)
+        self.heartbeat_timeout_s = float(cfg.heartbeat_timeout_s)
+        self.idle_period = 1.0 / max(1.0, min(float(cfg.idle_rate_hz), self.rate_hz))
         self._last_heartbeat = 0.0
         self._link_event: tuple[str, str] | None = None
         self._wake = threading.Event()
-        self.state_every = max(1, int(state_every))
-        self.idle_log_every = max(1, int(idle_log_every))
-        self.ramp_min_s = 0.05 if ramp_s is None else float(ramp_s)
-        self.max_age_s = float(max_age_s)
-        self.max_clock_skew_s = float(max_clock_skew_s)
-        self.max_late_s = float(max_late_s)
-        self.closed_loop = bool(closed_loop)
-        self.correction_every = max(1, int(correction_every))
-        self.correction_gain = float(correction_gain)
-        self.spin_s = float(spin_s)
-        self.realtime = realtime
-        self.rt_priority = rt_priority
-        self.log = ExecLog(log_path, sync_interval_s=sync_interval_s)
-        self.seen = SeenIds(str(log_path) + ".ids", horizon_s=max_age_s + max_clock_skew_s)
+        self.state_every = max(1, int(cfg.state_every))
+        self.idle_log_every = max(1, int(cfg.idle_log_every))
+        self.ramp_min_s = 0.05 if cfg.ramp_s is None else float(cfg.ramp_s)
+        self.max_age_s = float(cfg.max_age_s)
+        self.max_clock_skew_s = float(cfg.max_clock_skew_s)
+        self.max_late_s = float(cfg.max_late_s)
+        self.closed_loop = bool(cfg.closed_loop)
+        self.correction_every = max(1, int(cfg.correction_every))
+        self.correction_gain = float(cfg.correction_gain)
+        self.spin_s = float(cfg.spin_s)
+        self.realtime = cfg.realtime
+        self.rt_priority = cfg.rt_priority
+        self.log = ExecLog(log_path, sync_interval_s=cfg.sync_interval_s)
+        self.seen = SeenIds(str(log_path) + ".ids", horizon_s=self.max_age_s + self.max_clock_skew_s)
+        realtime = self.realtime
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closing = threading.Event()
@@ -216,7 +246,8 @@ class Executor:
         self.hold = measured.copy()          # safe start: hold where the robot is, never jump
         self.setpoint = measured.copy()
         self.log.append("open", urgent=True, executor=self.id, robot=robot.name, adapter=adapter.describe(),
-                        rate_hz=self.rate_hz, limits=self.limits.describe(), mode="idle", setpoint=_clean(measured),
+                        rate_hz=self.rate_hz, config=dataclasses.asdict(self.config), limits=self.limits.describe(),
+                        operators=self.operators.describe(), mode="idle", setpoint=_clean(measured),
                         previous={"existed": recovery.existed, "clean_shutdown": recovery.clean_shutdown,
                                   "last_seq": recovery.last_seq, "dropped_bytes": recovery.dropped_bytes,
                                   "dropped_lines": recovery.dropped_lines})

@@ -62,7 +62,7 @@ def register(sub, common) -> None:
 
 def run(args) -> Output:
     from planner.errors import RequestError
-    from planner.executor.core import Executor
+    from planner.executor.core import Executor, ExecutorConfig
     from planner.executor.node import ExecutorNode
     from planner.auth import keys_dir_file, load_credentials
     from planner.security import load_key
@@ -90,12 +90,13 @@ def run(args) -> Output:
     else:
         adapter = open_adapter(args.adapter, robot, timeout_s=args.serial_timeout)
     try:
-        executor = Executor(robot, adapter, log_path=args.log, key=key, executor_id=args.id, rate_hz=args.rate,
-                            state_every=args.state_every, sync_interval_s=args.sync_interval, max_age_s=args.max_age,
-                            max_late_s=args.max_late, closed_loop=args.closed_loop,
-                            rt_priority=args.rt_priority or None, operators=creds.trusted_operators,
-                            anonymous_estop=args.anonymous_estop, heartbeat_timeout_s=args.heartbeat_timeout,
-                            idle_rate_hz=args.idle_rate)
+        config = ExecutorConfig(executor_id=args.id, rate_hz=args.rate, idle_rate_hz=args.idle_rate,
+                                state_every=args.state_every, sync_interval_s=args.sync_interval,
+                                max_age_s=args.max_age, max_late_s=args.max_late, closed_loop=args.closed_loop,
+                                rt_priority=args.rt_priority or None, anonymous_estop=args.anonymous_estop,
+                                heartbeat_timeout_s=args.heartbeat_timeout)
+        executor = Executor(robot, adapter, log_path=args.log, key=key, config=config,
+                            operators=creds.trusted_operators)
     except AdapterFault as exc:
         raise RequestError(f"adapter {args.adapter}: {exc}") from None
     node = ExecutorNode(executor, options, signer=creds.executor, max_trajectory_bytes=args.max_trajectory_bytes)
