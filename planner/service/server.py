@@ -161,12 +161,31 @@ class PlanService:
         try:
             request, service = self.parse(data, robot)
         except PlanningError as exc:
+            if exc.code == "unauthorized":
+                self._audit(data, exc)
             return self._reply_error(query, exc.code, str(exc), exc.details)
         job_request = request.to_dict()
         job_request["robot"] = self.robots[request.robot]
         self.pool.submit(Job(job_request, received + service["time_limit_s"],
                              lambda result, timing: self._finish(query, robot, result, timing, service, received),
                              received, client=service["client"]))
+
+    _audited = (0.0, 0)
+
+    def _audit(self, data: Any, exc: PlanningError) -> None:
+        """One line per refused credential on the service log (stderr), at most 10 per second."""
+        now = time.monotonic()
+        start, n = self._audited
+        if now - start > 1.0:
+            if n > 10:
+                self.log(f"audit: {n - 10} more refused requests in the last second not shown")
+            start, n = now, 0
+        self._audited = (start, n + 1)
+        if n < 10:
+            auth = data.get("auth") if isinstance(data, dict) else None
+            who = auth.get("key_id") if isinstance(auth, dict) and isinstance(auth.get("key_id"), str) else "anonymous"
+            self.log(f"audit: refused {'publish ' if isinstance(data, dict) and data.get('publish') else ''}request "
+                     f"from {one_line(who[:16])}: {exc.details.get('reason')}")
 
     def parse(self, data: Any, robot: str) -> tuple[PlanRequest, dict]:
         """A validated request for ``robot`` and the service fields (publish, executor,

@@ -69,6 +69,7 @@ def round_trip(repeats: int) -> tuple[list[dict], dict]:
                 t0 = time.perf_counter()
                 client.ping("seed001-tdcr")
                 ping.append(time.perf_counter() - t0)
+            hol = head_of_line(client)
     finally:
         service.stop()
     local = []
@@ -82,7 +83,35 @@ def round_trip(repeats: int) -> tuple[list[dict], dict]:
                _fig("zenoh overhead = round trip - service time", over), _fig("zenoh ping round trip (no planning)", ping),
                _fig("baseline: same plan in-process", local)]
     return figures, {"overhead_p50_ms": _pct(over, 50) * 1e3, "overhead_p99_ms": _pct(over, 99) * 1e3,
-                     "rtt_vs_local": float(np.median(rtt) / np.median(local))}
+                     "rtt_vs_local": float(np.median(rtt) / np.median(local)), "head_of_line_s": hol}
+
+
+def head_of_line(client) -> float:
+    """Seconds until a request with a 1 s limit, queued behind a 12 s one on the 1-worker
+    service, is answered (planned or timed_out); target <= 1.1 s."""
+    import threading
+
+    from planner.errors import PlanningError
+
+    heavy = {**SMALL, "path": "circle", "waypoints": 20000, "duration": 20, "rate": 1000}
+
+    def long_request():
+        try:
+            client.plan(heavy, time_limit_s=12)
+        except PlanningError:
+            pass
+
+    thread = threading.Thread(target=long_request)
+    thread.start()
+    time.sleep(0.5)
+    t0 = time.perf_counter()
+    try:
+        client.plan(SMALL, time_limit_s=1.0)
+    except PlanningError:
+        pass
+    answered = time.perf_counter() - t0
+    thread.join()
+    return answered
 
 
 def plain_loop(rate_hz: float, seconds: float) -> np.ndarray:
@@ -202,7 +231,9 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     key = secrets.token_bytes(32)
     ratios = [ratio("zenoh overhead p50 (ms)", rt["overhead_p50_ms"], 1.0, better="lower"),
               ratio("zenoh overhead p99 (ms)", rt["overhead_p99_ms"]),
-              ratio("round trip / in-process plan (median)", rt["rtt_vs_local"])]
+              ratio("round trip / in-process plan (median)", rt["rtt_vs_local"]),
+              ratio("1 s request behind a 12 s one on 1 worker: answered after (s)", rt["head_of_line_s"], 1.1,
+                    better="lower")]
     for rate in (500.0, 1000.0):
         label = f"{rate:g} Hz"
         base = np.abs(plain_loop(rate, 3.0))
