@@ -17,7 +17,8 @@ A batch spec (TOML or JSON) lists jobs, each a plan request plus an optional ``n
 Each job writes ``OUT/<name>/trajectory.{json,csv,png}``. A job whose trajectory already exists
 with the same request is skipped on rerun; ``OUT/index.json`` (written atomically after every
 job) lists every job with its status, files, checksum or error. Workers use the ``spawn`` start
-method (a forked child inherits zenoh/casadi state and was seen to hang).
+method (a forked child inherits zenoh/casadi state and was seen to hang). The same batch spread
+over planning services on other machines: :mod:`planner.remote_batch` (``--remote``).
 """
 
 from __future__ import annotations
@@ -112,10 +113,8 @@ def _already_done(job: dict, out_dir: Path) -> dict | None:
     return {"name": job["name"], "status": "skipped", "checksum": data.get("checksum"), "files": files}
 
 
-def run_batch(spec: str | Path, out_dir: str | Path, workers: int | None = None, progress=None) -> dict:
-    jobs = read_spec(spec)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+def skip_finished(jobs: list[dict], out: Path, progress=None) -> tuple[dict[str, dict], list[dict]]:
+    """(results of jobs already done with the same request, jobs still to plan)."""
     results: dict[str, dict] = {}
     todo = []
     for job in jobs:
@@ -126,11 +125,24 @@ def run_batch(spec: str | Path, out_dir: str | Path, workers: int | None = None,
                 progress.update(1, f"skip {job['name']}")
         else:
             todo.append(job)
+    return results, todo
+
+
+def write_batch_index(out: Path, spec: str | Path, jobs: list[dict], results: dict[str, dict], **extra) -> None:
+    """``OUT/index.json``: every job in spec order, ``pending`` until it has a result (atomic)."""
+    atomic_write_json(out / "index.json", {"format": "crp-batch-index/1", "spec": str(spec), **extra,
+                                           "jobs": [results.get(j["name"], {"name": j["name"], "status": "pending"})
+                                                    for j in jobs]})
+
+
+def run_batch(spec: str | Path, out_dir: str | Path, workers: int | None = None, progress=None) -> dict:
+    jobs = read_spec(spec)
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    results, todo = skip_finished(jobs, out, progress)
 
     def write_index():
-        atomic_write_json(out / "index.json", {"format": "crp-batch-index/1", "spec": str(spec),
-                                               "jobs": [results.get(j["name"], {"name": j["name"], "status": "pending"})
-                                                        for j in jobs]})
+        write_batch_index(out, spec, jobs, results)
 
     write_index()
     workers = max(1, min(workers or os.cpu_count() or 1, len(todo) or 1))

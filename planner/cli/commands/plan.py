@@ -39,9 +39,11 @@ def register(sub, common) -> None:
     p.add_argument("--out", default="out", help="output directory (default ./out)")
     p.add_argument("--batch", metavar="SPEC", help="plan every job of a TOML/JSON batch spec in parallel "
                    "(see planner/batch.py); reruns skip finished jobs")
-    p.add_argument("--workers", type=int, help="parallel workers for --batch (default: all cores)")
+    p.add_argument("--workers", type=int, help="parallel workers for --batch (default: all cores); with --remote: "
+                   "queries in flight (default: 2 per live service)")
     p.add_argument("--remote", metavar="ENDPOINT",
-                   help="plan on a `crp serve` service reached at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of here")
+                   help="plan on a `crp serve` service reached at ENDPOINT (e.g. tcp/127.0.0.1:7447) instead of here; "
+                   "with --batch: spread the jobs over every service behind it (planner/remote_batch.py)")
     p.add_argument("--publish", action="store_true",
                    help="with --remote: the service delivers the signed plan to the executor and reports its verdict "
                         "(needs the operator's key: $CRP_KEYS_DIR/operator.key)")
@@ -132,13 +134,32 @@ def summarize(traj, files: dict) -> dict:
 def run_batch(args) -> Output:
     from planner.batch import read_spec, run_batch as batch
 
+    if args.publish:
+        raise RequestError("--publish: not with --batch (a batch writes files; publish one plan at a time)")
     total = len(read_spec(args.batch))
+    if args.remote:
+        return run_remote_batch(args, total)
     with Progress(total, "batch") as progress:
         data = batch(args.batch, args.out, workers=args.workers, progress=progress)
     lines = [f"batch: {data['done']} planned, {data['skipped']} skipped, {data['failed']} failed "
              f"({data['workers']} workers); index {data['index']}"]
     lines += [f"  {r['name']}: {r['status']}" + (f" ({r['error']})" if r.get("error") else "") for r in data["results"]]
     return Output(data, "\n".join(lines), exit_code=0 if data["failed"] == 0 else 1)
+
+
+def run_remote_batch(args, total: int) -> Output:
+    from planner.remote_batch import run_remote_batch as remote
+
+    with Progress(total, "remote batch") as progress:
+        data = remote(args.batch, args.out, args.remote, capacity=args.workers, progress=progress)
+    lines = [f"remote batch on {args.remote}: {data['done']} planned, {data['skipped']} skipped, {data['failed']} failed, "
+             f"{data['pending']} pending, {data['retries']} retries; {len(data['services_seen'])} services seen, "
+             "answers by service: " + (", ".join(f"{k} {v}" for k, v in sorted(data["jobs_by_service"].items())) or "none")
+             + f"; addressing: {data['addressing']}; index {data['index']}"]
+    if data.get("error"):
+        lines.append(f"  stopped: {data['error']} (rerun to resume the pending jobs)")
+    lines += [f"  {r['name']}: {r['status']}" + (f" ({r['error']})" if r.get("error") else "") for r in data["results"]]
+    return Output(data, "\n".join(lines), exit_code=0 if data["failed"] == 0 and data["pending"] == 0 else 1)
 
 
 def run(args) -> Output:
