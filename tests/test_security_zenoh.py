@@ -207,3 +207,24 @@ def test_killing_the_router_while_running_holds_the_robot(tmp_path):
         assert [r["link"] for r in dep.records("link")] == ["lost"]
     finally:
         dep.close()
+
+
+def test_crp_command_is_the_operators_console(idle):
+    """`crp command` signs with $CRP_KEYS_DIR's operator key; without it, it refuses to send."""
+    import subprocess
+
+    from planner.service.procs import crp_command
+
+    idle.deliver()
+    env = {**__import__("os").environ, "CRP_KEYS_DIR": KEYS.directory}
+    listed = subprocess.run(crp_command() + ["command", "list", "--connect", idle.endpoint, "--json"], env=env,
+                            capture_output=True, text=True, timeout=60)
+    assert json.loads(listed.stdout)["executors"] == ["ex1"], listed.stderr
+    started = subprocess.run(crp_command() + ["command", "start", "--connect", idle.endpoint, "--follow", "--json"],
+                             env=env, capture_output=True, text=True, timeout=120)
+    data = json.loads(started.stdout)
+    assert started.returncode == 0 and data["answer"]["ok"] and data["final"]["event"] == "completed", started.stderr
+    env["CRP_KEYS_DIR"] = ""
+    anonymous = subprocess.run(crp_command() + ["command", "reset", "--connect", idle.endpoint, "--executor", "ex1",
+                                                "--json"], env=env, capture_output=True, text=True, timeout=60)
+    assert anonymous.returncode != 0 and json.loads(anonymous.stdout)["error"]["code"] == "unauthorized"
