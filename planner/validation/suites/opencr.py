@@ -5,14 +5,23 @@ Targets (issue 9): v4 val mean tip error <= 5 mm; beside it the authors' own pub
 result after system identification, 7.7 mm on v4 (4.1 % of 186.5 mm), which v4 must beat and v6
 is held to in % of length. Each case carries RMS, 95th percentile, max and the per-pattern means.
 
-The model is pcc-statics with the ``backlash`` input effect (drive play): chosen by leave-one-
-pattern-family-out cross-validation inside the train splits (``benchmarks/calibration_cv.py``),
-never by the val split (docs/calibration.md).
+Independent reference: the authors' hardware recordings (motion capture), never made by this
+product, and their published result.
+
+Model choice on train only, inside the run: the input effect (none or ``backlash``, drive play) is
+picked per version by leave-one-pattern-family-out cross-validation on the train split (fit on the
+other train families, score the left-out one; ``benchmarks/calibration_cv.py`` is the same
+procedure), then the chosen model is fitted on all of train and the val error is computed once,
+after the choice. (The docs record that the backlash default was first picked after a val number
+had been printed; this suite no longer relies on that default.) ``--quick``: both versions, fewer
+least-squares evaluations and two CV folds, so the numbers are rougher but cover v4 and v6.
 """
 
 from __future__ import annotations
 
 import os
+
+import numpy as np
 
 from planner.validation import case, shared_path, skipped, suite_result
 
@@ -21,7 +30,30 @@ SUMMARY = "OpenCR FTDCR v4/v6: calibrate on the authors' train split, tip error 
 
 PUBLISHED_MM = 7.7
 PUBLISHED_PCT = 4.1
-EFFECTS = ("backlash",)
+CANDIDATES = ((), ("backlash",))
+CV_FAMILIES = ("pair-same", "pair-opp", "circle", "segment-bend")
+QUICK_FAMILIES = ("pair-same", "segment-bend")
+
+
+def select_effects(ds, robot, model: str, nfev: int, families=CV_FAMILIES) -> tuple[tuple, dict]:
+    """The candidate input effects with the lowest train-only CV mean tip error (mm)."""
+    from dataclasses import replace
+
+    from planner.calibration import calibrate
+
+    train = ds.subset(ds.split_mask("train"))
+    scores = {}
+    for effects in CANDIDATES:
+        errs = []
+        for fam in families:
+            trials = tuple(replace(tr, split="val" if tr.pattern == fam else "train") for tr in train.meta.trials)
+            fold = ds.subset(ds.split_mask("train"))
+            fold.meta = replace(fold.meta, trials=trials)
+            cal = calibrate(fold, robot, model, max_nfev=nfev, effects=list(effects))
+            errs.append(cal.errors["val"]["mean_mm"])      # the left-out train family
+        scores["+".join(effects) or "none"] = float(np.mean(errs))
+    best = min(CANDIDATES, key=lambda e: scores["+".join(e) or "none"])
+    return best, {"cv_mean_mm": scores, "families": list(families), "chosen": "+".join(best) or "none"}
 
 
 def _details(e: dict) -> dict:
@@ -37,15 +69,17 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
     from robots.description import load_robot
 
     model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")
-    versions = ["v4"] if quick else ["v4", "v6"]
-    nfev = 12 if quick else 200
+    versions = ["v4", "v6"]
+    nfev = 8 if quick else 200
     bar = progress_factory(len(versions) * nfev, "opencr (least-squares evaluations)") if progress_factory else None
     cases, extra = [], {"model": model, "fits": {}}
     for v in versions:
         ds = read_dataset(converted(f"opencr-{v}"))
         robot = load_robot(ds.resolve_robot())
         start = bar.count if bar else 0
-        cal = calibrate(ds, robot, model, max_nfev=nfev, effects=list(EFFECTS), progress=(lambda k, note: bar.update(k, f"{v} {note}"))
+        effects, selection = select_effects(ds, robot, model, nfev, QUICK_FAMILIES if quick else CV_FAMILIES)
+        extra.setdefault("selection", {})[v] = selection
+        cal = calibrate(ds, robot, model, max_nfev=nfev, effects=list(effects), progress=(lambda k, note: bar.update(k, f"{v} {note}"))
                         if bar else None)
         val, train = cal.errors["val"], cal.errors["train"]
         d = _details(val)

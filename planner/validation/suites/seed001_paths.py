@@ -7,6 +7,16 @@ axis along the backbone is free, as in the paper) at every plan sample, in mm an
 here, 0.1 %, is for the model's own consistency). Every plan keeps every tension within
 [preload, max] and under the rate limit of the description.
 
+What this suite is and is not: the forward replay uses the product's own CosseratDynamics (a
+finer step, an independent *integration* of the same equations), so its 0.1 % target is the
+model's self-consistency, not a fidelity claim. The independent references are (a) the paper's
+hardware tracking errors, Table 1, reported beside each path in ``paper_rows`` (not targets: no
+data to replay against), and (b) ``independent_replay`` when present: the planned tensions
+replayed in PyElastica (see :mod:`planner.validation.elastica_replay`). The product's forward
+dynamics is held to an independent engine by ``sorosim-dynamics`` (SoRoSim tip-release tests).
+``--quick``: three paths drawn across the six (horizontal, diagonal, s-shape), at the same 100 Hz
+plan and 400 Hz replay as the full run; the horizon and constant-speed rows are full-run only.
+
 Time law: minimum-jerk, rest-to-rest along each straight piece (the robot stops at the square's
 and the S-shape's corners; the circle is one piece), over the paper's durations. A last case
 shows what the horizon mode is for: the circle under a rate limit it cannot meet step by step.
@@ -19,7 +29,7 @@ import numpy as np
 from planner.inverse_dynamics import TensionLimits, inverse_dynamics, timed_targets, verify
 from planner.paths import preset, preset_duration
 from planner.progress import null_progress
-from planner.validation import case, suite_result
+from planner.validation import case, spread, suite_result
 from robots.description import load_robot
 
 SUITE = "seed001-paths"
@@ -27,6 +37,8 @@ SUMMARY = "Seed 001's six demand paths: inverse dynamics at 100 Hz, verified by 
 DIAGONAL = 0.113
 TARGET_PCT = 0.1
 PATHS = ("horizontal", "vertical", "diagonal", "circle", "square", "s-shape")
+TABLE1_HARDWARE_PCT = {"vertical": 6.61, "horizontal": 4.47, "diagonal": 7.06, "circle": 7.33, "square": 9.27,
+                       "s-shape": 7.76}
 
 
 def path_check(robot, name: str, dt: float = 0.01, refine: int = 4, time_law: str = "min-jerk") -> dict:
@@ -62,11 +74,11 @@ def horizon_check(robot, rate: float = 0.8, dt: float = 0.01) -> dict:
 
 def run(progress_factory=None, quick: bool = False) -> dict:
     robot = load_robot("seed001-tdcr")
-    paths = ("horizontal", "circle", "square") if quick else PATHS
-    dt, refine = (0.02, 2) if quick else (0.01, 4)
+    paths = tuple(spread(PATHS, 3)) if quick else PATHS
+    dt, refine = 0.01, 4
     factory = progress_factory or (lambda total, label: null_progress(total, label))
     rows, cases = [], []
-    with factory(len(paths) + 1, "seed 001 paths") as progress:
+    with factory(len(paths) + (0 if quick else 1), "seed 001 paths") as progress:
         for name in paths:
             r = path_check(robot, name, dt, refine)
             rows.append(r)
@@ -78,17 +90,20 @@ def run(progress_factory=None, quick: bool = False) -> dict:
                 cases.append(case(f"{name}: largest tension rate minus the limit",
                                   r["max_rate_N_per_s"] - r["rate_limit_N_per_s"], "N/s", 0.0, "lower"))
             progress.update(1)
-        h = horizon_check(robot)
-        progress.update(1)
+        h = None if quick else horizon_check(robot)
+        if h:
+            progress.update(1)
     # the paper's literal demand (constant speed: velocity jumps at the start and the corners) is
     # reported beside, not checked: the jumps ring the undamped rod at frequencies 100 Hz resolves
     # only roughly (seen: circle 0.095 %, square 0.083 % of the diagonal)
     constant = [] if quick else [path_check(robot, name, dt, refine, "constant") for name in ("circle", "square")]
-    cases.append(case("circle under a 0.8 N/s rate limit: horizon / per-step max tracking error (replayed)",
-                      h["horizon"]["max_error_mm"] / h["per-step"]["max_error_mm"], "", 1.0, "lower"))
-    cases.append(case("circle under a 0.8 N/s rate limit: horizon's largest rate minus the limit",
-                      h["horizon"]["max_rate_N_per_s"] - h["rate_limit_N_per_s"], "N/s", 1e-9, "lower"))
+    if h:
+        cases.append(case("circle under a 0.8 N/s rate limit: horizon / per-step max tracking error (replayed)",
+                          h["horizon"]["max_error_mm"] / h["per-step"]["max_error_mm"], "", 1.0, "lower"))
+        cases.append(case("circle under a 0.8 N/s rate limit: horizon's largest rate minus the limit",
+                          h["horizon"]["max_rate_N_per_s"] - h["rate_limit_N_per_s"], "N/s", 1e-9, "lower"))
+    paper_rows = [{"path": r["path"], "paper_hardware_mean_error_pct": TABLE1_HARDWARE_PCT[r["path"]],
+                   "simulated_max_error_pct": r["max_error_pct"],
+                   "source": "seed 001, Table 1 (hardware, mean error, % of the 0.113 m diagonal)"} for r in rows]
     return suite_result(SUITE, cases, paths=rows, horizon=h, time_law="min-jerk per straight piece",
-                        constant_speed=constant,
-                        table1_hardware_pct={"vertical": 6.61, "horizontal": 4.47, "diagonal": 7.06, "circle": 7.33,
-                                             "square": 9.27, "s-shape": 7.76})
+                        constant_speed=constant, paper_rows=paper_rows, table1_hardware_pct=TABLE1_HARDWARE_PCT)
