@@ -115,6 +115,92 @@ def test_report_files(results, tmp_path):
     assert "backlash" in text and "Verdict: EXPLAINED" in text
 
 
+@pytest.fixture(scope="module")
+def html_report(results, tmp_path_factory):
+    out = tmp_path_factory.mktemp("html")
+    write_report(results["backlash"], out)
+    return out / "report.html", results["backlash"].data
+
+
+def test_html_report_is_a_self_contained_page(html_report):
+    import re
+
+    path, d = html_report
+    page = path.read_text()
+    assert page.startswith("<!doctype html>") and "<pre>" not in page
+    # verdict and before/after gap first, before any other section
+    verdict_at = page.index("id='verdict'")
+    assert verdict_at < page.index("id='effects'") < page.index("id='localization'") < page.index("id='candidates'")
+    assert "EXPLAINED".lower() in page[verdict_at:verdict_at + 400].lower()
+    assert f"{d['baseline']['heldout_rmse_m'] * 1e3:.3g} mm" in page and f"{d['residual_rmse_m'] * 1e3:.3g} mm" in page
+    # every figure embedded, with a caption; nothing loaded from elsewhere
+    assert page.count("src='data:image/png;base64,") == 4 and page.count("<figcaption>") == 4
+    assert not re.search(r"(src|href)=['\"](https?:|//)", page) and "<script" not in page
+    # the candidate table: every candidate, screened / refitted / accepted / why
+    import html as html_lib
+
+    for c in d["candidates"]:
+        assert html_lib.escape(c["reason"], quote=True) in page
+    assert "screened: residual reduction" in page and "refitted: validation RMSE" in page
+    for section in ("assumptions", "split", "files"):
+        assert f"id='{section}'" in page
+    assert "href='diagnosis.json'" in page and "href='report.txt'" in page
+    assert d["split"]["how"] in page and d["coverage"]["rating"] in page
+
+
+def _chromium() -> str | None:
+    import shutil
+
+    for name in ("chromium", "chromium-browser", "google-chrome", "google-chrome-stable"):
+        found = shutil.which(name)
+        if found:
+            return found
+    return None
+
+
+PROBE = """<script>addEventListener('load', () => {
+  const imgs = [...document.images];
+  const wide = [...document.querySelectorAll('table, figure img')].filter(e => e.getBoundingClientRect().right > innerWidth + 1);
+  document.title = 'PROBE' + JSON.stringify({images: imgs.length, decoded: imgs.filter(i => i.complete && i.naturalWidth > 0).length,
+    height: document.documentElement.scrollHeight, overflow: wide.length,
+    scrollWidth: document.documentElement.scrollWidth, width: innerWidth, tables: document.querySelectorAll('table').length});
+});</script>"""
+
+
+def test_html_report_lays_out_in_headless_chromium(html_report, tmp_path):
+    """Rendered by a real browser (skipped where none is installed: `apt-get install chromium`)."""
+    browser = _chromium()
+    if browser is None:
+        pytest.skip("no Chromium/Chrome on this machine (apt-get install chromium to run this check)")
+    from PIL import Image
+
+    path, d = html_report
+    base = [browser, "--headless", "--no-sandbox", "--disable-gpu", "--hide-scrollbars", "--no-first-run",
+            f"--user-data-dir={tmp_path / 'profile'}", "--window-size=1280,2400", "--enable-logging=stderr", "--v=0"]
+    shot = tmp_path / "shot.png"
+    proc = subprocess.run(base + [f"--screenshot={shot}", path.as_uri()], capture_output=True, text=True, timeout=120)
+    assert shot.is_file(), proc.stderr[-2000:]
+    console = [line for line in proc.stderr.splitlines() if "CONSOLE" in line or "Uncaught" in line]
+    assert not console, console
+    with Image.open(shot) as img:
+        assert img.size == (1280, 2400)
+        rgb = np.asarray(img.convert("RGB")).astype(int)
+    green = np.all(np.abs(rgb[:400] - np.array([0x1B, 0x7F, 0x3B])) < 12, axis=-1).sum()
+    assert green > 20000                                   # the verdict banner sits at the top
+    colours = np.unique(rgb.reshape(-1, 3) @ np.array([65536, 256, 1])).size
+    assert colours > 200                                   # text, tables and the plots drew
+    # the layout itself, measured by the browser on a copy with a probe script
+    probe = tmp_path / "probe.html"
+    probe.write_text(path.read_text().replace("</body>", PROBE + "</body>"))
+    dom = subprocess.run(base + ["--dump-dom", "--virtual-time-budget=5000", probe.as_uri()], capture_output=True,
+                         text=True, timeout=120)
+    title = dom.stdout.split("<title>PROBE", 1)[1].split("</title>", 1)[0]
+    m = json.loads(title.replace("&quot;", '"'))
+    assert m["images"] == 4 and m["decoded"] == 4             # every embedded figure decodes
+    assert m["overflow"] == 0 and m["scrollWidth"] <= m["width"]   # nothing sticks out sideways
+    assert m["tables"] >= 8 and m["height"] > 2400            # a long page, not a blank one
+
+
 def test_declared_effect_joins_the_nominal_model(cases):
     path, _ = cases["backlash"]
     d = diagnose(path, with_effects=["backlash"]).data

@@ -9,7 +9,6 @@ or not, the split and the model.
 
 from __future__ import annotations
 
-import html
 import math
 from pathlib import Path
 
@@ -331,7 +330,8 @@ def plots(diag, out: Path) -> list[str]:
 
 
 def write_report(diag, out: str | Path) -> dict:
-    """diagnosis.json, report.txt, report.html and the PNG plots into directory ``out``."""
+    """diagnosis.json, report.txt, report.html (a self-contained page, planner/diagnosis/html.py)
+    and the PNG plots into directory ``out``."""
     from planner.fileio import atomic_write_json, atomic_write_text
 
     out = Path(out)
@@ -340,10 +340,8 @@ def write_report(diag, out: str | Path) -> dict:
     files = plots(diag, out)
     atomic_write_json(out / "diagnosis.json", diag.data)
     atomic_write_text(out / "report.txt", text)
-    body = "".join(f'<p><img src="{f}" alt="{f}"></p>\n' for f in files)
-    page = ("<!doctype html><html><head><meta charset='utf-8'><title>crp diagnosis</title>"
-            "<style>body{font-family:sans-serif;max-width:60em;margin:2em auto}pre{background:#f6f6f6;padding:1em}"
-            "</style></head><body><h1>Sim-to-real diagnosis</h1>"
-            f"<pre>{html.escape(text)}</pre>{body}</body></html>\n")
+    from planner.diagnosis.html import render
+
+    page = render(diag.data, {f: (out / f).read_bytes() for f in files})
     atomic_write_text(out / "report.html", page)
     return {"dir": str(out), "files": ["diagnosis.json", "report.txt", "report.html", *files]}
