@@ -17,6 +17,15 @@ from robots.errors import ModelInputError
 __all__ = ["Adapter", "AdapterFault", "Feedback", "open_adapter"]
 
 
+# Adapters on a port: kind -> (module, class, options it takes, example port). A new one is a
+# module in this folder and a line here (as models are in robots/models/__init__.py).
+PORT_ADAPTERS: dict[str, tuple[str, str, frozenset, str]] = {
+    "serial": ("robots.adapters.serial", "SerialAdapter", frozenset({"baud", "timeout_s", "actuation"}), "/dev/ttyACM0"),
+    "dynamixel": ("robots.adapters.dynamixel", "DynamixelAdapter", frozenset({"baud", "timeout_s", "control"}),
+                  "/dev/ttyUSB0"),
+}
+
+
 def open_adapter(spec: str, robot: Any, **options: Any) -> Adapter:
     """``sim`` -> SimulatedAdapter; ``serial:PORT`` -> SerialAdapter; ``dynamixel:PORT`` ->
     DynamixelAdapter (servo ids and drum from the robot's description); none connected yet."""
@@ -25,18 +34,13 @@ def open_adapter(spec: str, robot: Any, **options: Any) -> Adapter:
         from robots.adapters.sim import SimulatedAdapter
 
         return SimulatedAdapter(robot, **options)
-    if kind == "serial":
+    if kind in PORT_ADAPTERS:
+        module, cls, allowed, example = PORT_ADAPTERS[kind]
         if not arg:
-            raise ModelInputError("adapter 'serial': give the port, e.g. serial:/dev/ttyACM0")
-        from robots.adapters.serial import SerialAdapter
+            raise ModelInputError(f"adapter '{kind}': give the port, e.g. {kind}:{example}")
+        import importlib
 
-        allowed = {"baud", "timeout_s", "actuation"}
-        return SerialAdapter(arg, robot, **{k: v for k, v in options.items() if k in allowed})
-    if kind == "dynamixel":
-        if not arg:
-            raise ModelInputError("adapter 'dynamixel': give the port, e.g. dynamixel:/dev/ttyUSB0")
-        from robots.adapters.dynamixel import DynamixelAdapter
-
-        allowed = {"baud", "timeout_s", "control"}
-        return DynamixelAdapter(arg, robot, **{k: v for k, v in options.items() if k in allowed})
-    raise ModelInputError(f"adapter {spec!r}: unknown; allowed: sim, serial:PORT, dynamixel:PORT")
+        adapter = getattr(importlib.import_module(module), cls)
+        return adapter(arg, robot, **{k: v for k, v in options.items() if k in allowed})
+    allowed_kinds = ", ".join(["sim"] + [f"{k}:PORT" for k in PORT_ADAPTERS])
+    raise ModelInputError(f"adapter {spec!r}: unknown; allowed: {allowed_kinds}")
