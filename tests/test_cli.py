@@ -65,3 +65,27 @@ def test_validate_list_and_suite():
     result = json.loads(crp("validate", "ec-model", "--json").stdout)
     assert result["suite"] == "ec-model" and result["pass"] is True
     assert all({"name", "value", "unit", "target", "better", "pass"} <= set(c) for c in result["cases"])
+
+
+def test_validate_all_reports_every_suite_and_a_crash(monkeypatch):
+    """`crp validate --all`: every suite's result in one object, quick flagged, a crashing suite
+    recorded (exit 2) without hiding the others."""
+    import argparse
+
+    import planner.validation as validation
+    from planner.cli.commands import validate
+
+    real = validation.run_suite
+
+    def fake(name, quick=False, progress_factory=None):
+        if name == "boom":
+            raise RuntimeError("suite exploded")
+        return real(name, quick=quick, progress_factory=progress_factory)
+
+    monkeypatch.setattr(validation, "run_suite", fake)
+    args = argparse.Namespace(quick=True, jobs=1)
+    out = validate._run_all(args, names=["ec-model", "boom"], factory=None)
+    assert out.exit_code == 2
+    assert [r["suite"] for r in out.data["suites"]] == ["ec-model", "boom"]
+    assert out.data["suites"][0]["quick"] is True and out.data["suites"][0]["pass"]
+    assert out.data["crashed"] == ["boom"] and "suite exploded" in out.data["suites"][1]["error"]

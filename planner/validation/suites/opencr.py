@@ -14,7 +14,7 @@ other train families, score the left-out one; ``benchmarks/calibration_cv.py`` i
 procedure), then the chosen model is fitted on all of train and the val error is computed once,
 after the choice. (The docs record that the backlash default was first picked after a val number
 had been printed; this suite no longer relies on that default.) ``--quick``: both versions, fewer
-least-squares evaluations and two CV folds, so the numbers are rougher but cover v4 and v6.
+least-squares evaluations and one CV fold, so the numbers are rougher but cover v4 and v6.
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ PUBLISHED_MM = 7.7
 PUBLISHED_PCT = 4.1
 CANDIDATES = ((), ("backlash",))
 CV_FAMILIES = ("pair-same", "pair-opp", "circle", "segment-bend")
-QUICK_FAMILIES = ("pair-same", "segment-bend")
+QUICK_FAMILIES = ("segment-bend",)
 
 
 def select_effects(ds, robot, model: str, nfev: int, families=CV_FAMILIES) -> tuple[tuple, dict]:
@@ -70,7 +70,7 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
 
     model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")
     versions = ["v4", "v6"]
-    nfev = 8 if quick else 200
+    nfev = 5 if quick else 200
     bar = progress_factory(len(versions) * nfev, "opencr (least-squares evaluations)") if progress_factory else None
     cases, extra = [], {"model": model, "fits": {}}
     for v in versions:

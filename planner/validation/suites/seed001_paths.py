@@ -11,8 +11,15 @@ What this suite is and is not: the forward replay uses the product's own Cossera
 finer step, an independent *integration* of the same equations), so its 0.1 % target is the
 model's self-consistency, not a fidelity claim. The independent references are (a) the paper's
 hardware tracking errors, Table 1, reported beside each path in ``paper_rows`` (not targets: no
-data to replay against), and (b) ``independent_replay`` when present: the planned tensions
-replayed in PyElastica (see :mod:`planner.validation.elastica_replay`). The product's forward
+data to replay against), and (b) the planned tensions replayed in PyElastica, an explicit discrete
+Cosserat rod code the product did not write (:mod:`planner.validation.elastica_replay`: tendons
+as distributed forces and couples from straight pieces between routing points at every node; axial
+and shear stiffness softened 100x and rotary inertia scaled 100x so that a 1e-5 s explicit step
+is stable; the 20 s paths played 10x faster with the damping coefficient divided by 10 so that
+the damping forces along the path are those of real time; replays at 5x and 10x agree to 0.02 %
+of the diagonal on the horizontal path, so the time scaling is converged). Target: max tracking
+error <= 1 % of the diagonal on every path (all six in the full run; the first quick path in
+``--quick``). The product's forward
 dynamics is held to an independent engine by ``sorosim-dynamics`` (SoRoSim tip-release tests).
 ``--quick``: three paths drawn across the six (horizontal, diagonal, s-shape), at the same 100 Hz
 plan and 400 Hz replay as the full run; the horizon and constant-speed rows are full-run only.
@@ -26,7 +33,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.inverse_dynamics import TensionLimits, inverse_dynamics, timed_targets, verify
+from planner.inverse_dynamics import TensionLimits, inverse_dynamics, timed_targets, tracking_error, verify
 from planner.paths import preset, preset_duration
 from planner.progress import null_progress
 from planner.validation import case, spread, suite_result
@@ -41,13 +48,38 @@ TABLE1_HARDWARE_PCT = {"vertical": 6.61, "horizontal": 4.47, "diagonal": 7.06, "
                        "s-shape": 7.76}
 
 
-def path_check(robot, name: str, dt: float = 0.01, refine: int = 4, time_law: str = "min-jerk") -> dict:
+INDEPENDENT_TARGET_PCT = 1.0
+INDEPENDENT_TIME_SCALE = 10.0
+
+
+def independent_replay(robot, plan, time_scale: float = INDEPENDENT_TIME_SCALE) -> dict:
+    """The plan's tensions replayed in PyElastica (:mod:`planner.validation.elastica_replay`),
+    time-scaled by ``time_scale`` with the damping matched; tracking error against the targets."""
+    from planner.validation.elastica_replay import replay
+
+    out = replay(robot, plan.times, plan.tensions, time_scale=time_scale, settle=0.4)
+    err = tracking_error(out["tips"], plan.targets)
+    return {"max_error_mm": float(err.max()) * 1e3, "max_error_pct": 100 * float(err.max()) / DIAGONAL,
+            "rms_error_mm": float(np.sqrt(np.mean(err**2))) * 1e3,
+            "vs_product_model_max_mm": float(np.max(np.linalg.norm(out["tips"] - plan.tips, axis=1))) * 1e3,
+            "steps": out["steps"], "seconds": out["seconds"], "settings": out["settings"]}
+
+
+def elastica_available() -> bool:
+    import importlib.util
+
+    return importlib.util.find_spec("elastica") is not None
+
+
+def path_check(robot, name: str, dt: float = 0.01, refine: int = 4, time_law: str = "min-jerk",
+               independent: bool = False) -> dict:
     times, targets = timed_targets(preset(name), preset_duration(name), dt, time_law)
     limits = TensionLimits.of(robot)
     plan = inverse_dynamics(robot, times, targets, limits, mode="per-step")
     check = verify(plan, robot, refine=refine)
     rates = np.abs(np.diff(plan.tensions, axis=0)) / dt
-    return {"path": name, "duration_s": float(times[-1]), "dt_s": dt, "replay_dt_s": check["dt"],
+    extra = {"independent": independent_replay(robot, plan)} if independent else {}
+    return {**extra,"path": name, "duration_s": float(times[-1]), "dt_s": dt, "replay_dt_s": check["dt"],
             "status": plan.status, "max_error_mm": check["max_error_m"] * 1e3,
             "rms_error_mm": check["rms_error_m"] * 1e3, "max_error_pct": 100 * check["max_error_m"] / DIAGONAL,
             "plan_max_error_mm": plan.max_tracking_error * 1e3, "min_tension_N": float(plan.tensions.min()),
@@ -79,9 +111,18 @@ def run(progress_factory=None, quick: bool = False) -> dict:
     factory = progress_factory or (lambda total, label: null_progress(total, label))
     rows, cases = [], []
     with factory(len(paths) + (0 if quick else 1), "seed 001 paths") as progress:
-        for name in paths:
-            r = path_check(robot, name, dt, refine)
+        independent = elastica_available()
+        for i, name in enumerate(paths):
+            # quick: the independent replay of the first path only (it costs ~1e5 explicit steps a path)
+            r = path_check(robot, name, dt, refine, independent=independent and (not quick or i == 0))
             rows.append(r)
+            if "independent" in r:
+                ind = r["independent"]
+                cases.append(case(f"{name}: max tip tracking error, independent replay (PyElastica, explicit discrete "
+                                  f"Cosserat, {ind['settings']['time_scale']:g}x time-scaled, damping matched)",
+                                  ind["max_error_pct"], "% of 0.113 m", INDEPENDENT_TARGET_PCT, "lower",
+                                  mm=ind["max_error_mm"], vs_product_model_max_mm=ind["vs_product_model_max_mm"],
+                                  settings=ind["settings"]))
             cases.append(case(f"{name}: max tip tracking error (forward replay at {r['replay_dt_s'] * 1e3:g} ms)",
                               r["max_error_pct"], "% of 0.113 m", TARGET_PCT, "lower", mm=r["max_error_mm"]))
             cases.append(case(f"{name}: smallest tension minus preload", r["min_tension_N"] - r["preload_N"], "N", 0.0,

@@ -1,0 +1,250 @@
+"""Replay a tendon-tension time series in PyElastica: an independent dynamics engine (explicit
+discrete Cosserat rods, position Verlet) that the product did not write, for the tracking claims
+of ``seed001-paths``.
+
+The rod: the description's backbone as a PyElastica ``CosseratRod`` of ``n_elem`` elements,
+clamped at the base (z up the backbone, x at tendon angle 0, as the product's base frame), gravity
+on rod and disks; disks as point masses (and rotational inertia m R^2/4, m R^2/2) added at the
+nearest node / element.
+
+Tendons: a tendon runs straight between routing points (the point at offset r(s) in the
+cross-section, carried by the element's directors; ``routing_per_element`` inside each element,
+plus the base and end nodes). With tension tau, routing point k gets the force
+tau (u_k - u_{k-1}) (u: unit vectors of the tendon pieces), the termination point -tau u_last; each
+force goes to the element's two nodes and its offset to the element as a couple (in the material
+frame), so force and moment are exact: the tendon's distributed forces and couples.
+
+What is changed from the physical rod so that explicit stepping at real time is affordable (the
+tracked path takes 20 s): the axial and shear stiffness are divided by ``soften`` (default 30;
+under the 1-8 N tendon loads the axial strain stays below 0.2 %; on the diagonal path's end pose
+softening 100x moves the static tip by 1.4 mm, 30x by 0.6 mm, 10x by 1.0 mm against the
+product's statics, so at 30x what remains is the discretisation), and the rotational inertia of
+each element is multiplied by ``rotary_scale`` (rotary inertia of a 1 mm wire is ~1e-5 of its
+bending dynamics).
+Time is *not* scaled: the replay runs the path's own 20 s, so nothing about the dynamics needs
+matching except damping. The product's rod has no material damping (seed001-tdcr: damping 0);
+its implicit scheme damps only what the 100 Hz plan cannot resolve. The replay uses a light
+mass-proportional damping (``damping`` 1/s: force -c m v, couple -c J omega; default 2 1/s, a
+damping ratio of ~4 % at the 4 Hz first bending mode) and, before the path starts, holds the
+first tensions with heavy damping until the rod is at rest, as the product's replay starts from
+rest at the first tensions.
+"""
+
+from __future__ import annotations
+
+import time as _time
+
+import numpy as np
+
+
+def _import_elastica():
+    try:
+        import elastica as ea
+    except ImportError as exc:  # pragma: no cover - dependency declared in pyproject
+        raise RuntimeError("PyElastica is not installed (pip install pyelastica)") from exc
+    return ea
+
+
+_KERNEL = None
+
+
+def _kernel():
+    """The tendon, gravity and damping loads of one step, compiled with numba (PyElastica's own
+    dependency); a numpy version costs ~2 ms a step, this one a few microseconds."""
+    global _KERNEL
+    if _KERNEL is not None:
+        return _KERNEL
+    import numba
+
+    @numba.njit(cache=True)
+    def loads(x, Q, pe, pa, pr, count, tau, mass, vel, omega, J, g, c, F_out, T_out):
+        n = Q.shape[2]
+        nn = x.shape[1]
+        Ce = np.zeros((3, n))                          # world couples per element
+        for j in range(pe.shape[0]):
+            m = count[j]
+            p = np.zeros((3, m))
+            for k in range(m):
+                e = pe[j, k]
+                a = pa[j, k]
+                for i in range(3):
+                    p[i, k] = (1.0 - a) * x[i, e] + a * x[i, e + 1] + Q[0, i, e] * pr[j, k, 0] \
+                        + Q[1, i, e] * pr[j, k, 1] + Q[2, i, e] * pr[j, k, 2]
+            for k in range(m - 1):
+                d0 = p[0, k + 1] - p[0, k]
+                d1 = p[1, k + 1] - p[1, k]
+                d2 = p[2, k + 1] - p[2, k]
+                ln = np.sqrt(d0 * d0 + d1 * d1 + d2 * d2)
+                f0 = tau[j] * d0 / ln
+                f1 = tau[j] * d1 / ln
+                f2 = tau[j] * d2 / ln
+                for side in range(2):           # point k pulled towards k + 1, point k + 1 towards k
+                    kk = k if side == 0 else k + 1
+                    sg = 1.0 if side == 0 else -1.0
+                    e = pe[j, kk]
+                    a = pa[j, kk]
+                    F_out[0, e] += sg * (1.0 - a) * f0
+                    F_out[1, e] += sg * (1.0 - a) * f1
+                    F_out[2, e] += sg * (1.0 - a) * f2
+                    F_out[0, e + 1] += sg * a * f0
+                    F_out[1, e + 1] += sg * a * f1
+                    F_out[2, e + 1] += sg * a * f2
+                    r0 = p[0, kk] - (1.0 - a) * x[0, e] - a * x[0, e + 1]
+                    r1 = p[1, kk] - (1.0 - a) * x[1, e] - a * x[1, e + 1]
+                    r2 = p[2, kk] - (1.0 - a) * x[2, e] - a * x[2, e + 1]
+                    Ce[0, e] += sg * (r1 * f2 - r2 * f1)
+                    Ce[1, e] += sg * (r2 * f0 - r0 * f2)
+                    Ce[2, e] += sg * (r0 * f1 - r1 * f0)
+        for k in range(nn):
+            for i in range(3):
+                F_out[i, k] += mass[k] * g[i] - c * mass[k] * vel[i, k]
+        for el in range(n):
+            for b in range(3):
+                T_out[b, el] += Q[b, 0, el] * Ce[0, el] + Q[b, 1, el] * Ce[1, el] + Q[b, 2, el] * Ce[2, el]
+                T_out[b, el] -= c * (J[b, 0, el] * omega[0, el] + J[b, 1, el] * omega[1, el] + J[b, 2, el] * omega[2, el])
+
+    _KERNEL = loads
+    return loads
+
+
+def replay(robot, times, tensions, *, n_elem: int = 16, dt: float = 5e-6, soften: float = 30.0,
+           rotary_scale: float = 100.0, damping: float = 2.0, settle: float = 1.0, settle_damping: float = 40.0,
+           gravity: bool = True, clamp_stub: float = 0.1, time_scale: float = 1.0,
+           routing_per_element: int = 4) -> dict:
+    """Tip positions (N, 3) of the rod at ``times`` under the tension series (N, n_tendons),
+    linearly interpolated, after a damped settle at the first tensions.
+
+    ``time_scale`` k > 1 plays the series k times faster (``times`` compressed by k) with the
+    damping matched: the damping coefficient is divided by k, so the damping force at every point
+    of the path is what it is at real time; only the inertia forces grow (by k^2), which
+    :func:`extrapolated_replay` removes."""
+    ea = _import_elastica()
+    k_scale = float(time_scale)
+    times = np.asarray(times, dtype=float)
+    times = times[0] + (times - times[0]) / k_scale
+    damping = damping / k_scale
+    tensions = np.asarray(tensions, dtype=float)
+    bb = robot.backbone
+    L = bb.length
+
+    class Sim(ea.BaseSystemCollection, ea.Constraints, ea.Forcing):
+        pass
+
+    sim = Sim()
+    # PyElastica clamps by fixing element 0's directors, i.e. at the middle of element 0, where the
+    # bending starts: a uniform mesh would lose half an element of bendable length (6 % of the tip
+    # deflection at 16 elements). So element 0 is a short clamp stub [-h/2, h/2] around the base,
+    # both its nodes fixed, and the rod's n_elem - 1 free elements span [h/2, L].
+    h = clamp_stub * L / n_elem
+    z = np.concatenate([[-0.5 * h], np.linspace(0.5 * h, L, n_elem)])
+    position = np.zeros((3, n_elem + 1))
+    position[2] = z
+    rod = ea.CosseratRod.straight_rod(
+        n_elem, np.array([0.0, 0.0, -0.5 * h]), np.array([0.0, 0.0, 1.0]), np.array([1.0, 0.0, 0.0]), L + 0.5 * h,
+        bb.outer_radius, bb.density, youngs_modulus=bb.youngs_modulus, shear_modulus=bb.shear_modulus,
+        position=position)
+    if bb.inner_radius > 0:
+        raise NotImplementedError("tube backbones are not built in the PyElastica replay")
+    rod.shear_matrix[...] /= soften
+    s_nodes = np.clip(z, 0.0, None)
+    s_elems = 0.5 * (s_nodes[1:] + s_nodes[:-1])
+    for d in robot.disks:
+        # split between the two nodes around it (keeps its gravity moment about the nodes)
+        k = min(int(np.searchsorted(z, d.s) - 1), n_elem - 1)
+        a = float(np.clip((d.s - z[k]) / (z[k + 1] - z[k]), 0.0, 1.0))
+        rod.mass[k] += (1.0 - a) * d.mass
+        rod.mass[k + 1] += a * d.mass
+        if d.radius:
+            e = min(int(np.argmin(np.abs(s_elems - d.s))), n_elem - 1)
+            rod.mass_second_moment_of_inertia[:, :, e] += np.diag([0.25, 0.25, 0.5]) * d.mass * d.radius**2
+    rod.mass_second_moment_of_inertia[...] *= rotary_scale
+    for e in range(n_elem):
+        rod.inv_mass_second_moment_of_inertia[:, :, e] = np.linalg.inv(rod.mass_second_moment_of_inertia[:, :, e])
+    sim.append(rod)
+    sim.constrain(rod).using(ea.FixedConstraint, constrained_position_idx=(0, 1), constrained_director_idx=(0,))
+    g = np.asarray(robot.gravity, dtype=float) if gravity else np.zeros(3)
+
+    # routing points: the base node, ``routing_per_element`` points inside every element below the
+    # tendon's end (at fractions (i + 1/2) / m), and the end node; a point is (element, fraction a
+    # between its nodes, offset in the element's frame); its force goes to the two nodes with
+    # weights (1 - a, a) and the couple (p - x(a)) x f to the element, which keeps the moment exact
+    pts = []
+    for t in robot.tendons:
+        end = int(np.argmin(np.abs(s_nodes - t.end)))
+        rows = [(0, 0.0)]
+        for e in range(end):
+            rows += [(e, (i + 0.5) / routing_per_element) for i in range(routing_per_element)]
+        rows.append((end - 1, 1.0) if end > 0 else (0, 0.0))
+        pts.append(rows)
+    width = max(len(r) for r in pts)
+    pe = np.zeros((len(pts), width), dtype=np.int64)
+    pa = np.zeros((len(pts), width))
+    pr = np.zeros((len(pts), width, 3))
+    count = np.array([len(r) for r in pts], dtype=np.int64)
+    for j, (t, rows) in enumerate(zip(robot.tendons, pts)):
+        for k, (e, a) in enumerate(rows):
+            sp = max(0.0, (1 - a) * z[e] + a * z[e + 1])
+            pe[j, k], pa[j, k] = e, a
+            pr[j, k, :2] = t.routing(sp)
+    t_start = times[0]
+    state = {"c": settle_damping, "t0": t_start - settle}
+
+    def tension_at(t):
+        tt = t + state["t0"]
+        if tt <= t_start:
+            return tensions[0]
+        return np.array([np.interp(tt, times, tensions[:, j]) for j in range(tensions.shape[1])])
+
+    kernel = _kernel()
+
+    class Loads(ea.NoForces):
+        def apply_forces(self, system, time=np.float64(0.0)):
+            kernel(system.position_collection, system.director_collection, pe, pa, pr, count, tension_at(float(time)),
+                   system.mass, system.velocity_collection, system.omega_collection,
+                   system.mass_second_moment_of_inertia, g, float(state["c"]), system.external_forces,
+                   system.external_torques)
+
+        def apply_torques(self, system, time=np.float64(0.0)):
+            pass
+
+    sim.add_forcing_to(rod).using(Loads)
+    sim.finalize()
+    stepper = ea.PositionVerlet()
+    t = 0.0
+    wall0 = _time.perf_counter()
+    n_settle = int(round(settle / dt))
+    for _ in range(n_settle):
+        t = stepper.step(sim, t, dt)
+    state["c"] = damping
+    tips = np.zeros((times.size, 3))
+    tips[0] = rod.position_collection[:, -1]
+    steps = n_settle
+    for i in range(1, times.size):
+        k = int(round((times[i] - times[i - 1]) / dt))
+        for _ in range(k):
+            t = stepper.step(sim, t, dt)
+        steps += k
+        tips[i] = rod.position_collection[:, -1]
+        if not np.all(np.isfinite(tips[i])):
+            raise RuntimeError(f"PyElastica replay diverged at t = {times[i]:.3f} s (dt {dt:g} s)")
+    wall = _time.perf_counter() - wall0
+    return {"tips": tips, "steps": steps, "seconds": wall, "us_per_step": 1e6 * wall / max(steps, 1),
+            "settings": {"engine": "PyElastica", "n_elem": n_elem, "dt_s": dt, "axial_shear_softening": soften,
+                         "rotary_inertia_scale": rotary_scale, "damping_per_s": damping, "settle_s": settle,
+                         "settle_damping_per_s": settle_damping, "time_scale": k_scale,
+                         "clamp_stub_m": h, "routing_points_per_element": routing_per_element}}
+
+
+def extrapolated_replay(robot, times, tensions, time_scale: float = 10.0, **options) -> dict:
+    """Replay at time scales k and 2k and extrapolate the tips to real time, assuming the
+    time-scaling error is the k^2 inertia term: tips = (4 tips(k) - tips(2k)) / 3. Reports both
+    runs and the size of the correction (how far from quasi-static the compressed replays were)."""
+    a = replay(robot, times, tensions, time_scale=time_scale, **options)
+    b = replay(robot, times, tensions, time_scale=2 * time_scale, **options)
+    tips = (4 * a["tips"] - b["tips"]) / 3
+    return {"tips": tips, "tips_k": a["tips"], "tips_2k": b["tips"],
+            "correction_max_m": float(np.max(np.linalg.norm(tips - a["tips"], axis=1))),
+            "steps": a["steps"] + b["steps"], "seconds": a["seconds"] + b["seconds"],
+            "us_per_step": (a["seconds"] + b["seconds"]) * 1e6 / max(a["steps"] + b["steps"], 1),
+            "settings": {**a["settings"], "time_scale": [time_scale, 2 * time_scale],
+                         "extrapolation": "tips = (4 tips(k) - tips(2k)) / 3 (removes the k^2 inertia error)"}}
