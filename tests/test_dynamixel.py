@@ -83,8 +83,9 @@ def test_sdk_round_trips_values_that_need_stuffing(bus):
         port.closePort()
 
 
-def test_position_control_maps_servos_to_tendons_through_the_drum(tmp_path, bus):
-    robot = load_robot(robot_file(tmp_path, reverse=(1,)))
+@pytest.mark.parametrize("fast", [False, True], ids=["sync-read", "fast-sync-read"])
+def test_position_control_maps_servos_to_tendons_through_the_drum(tmp_path, bus, fast):
+    robot = load_robot(robot_file(tmp_path, reverse=(1,), drive={"fast_sync_read": fast}))
     ad = open_adapter(f"dynamixel:{bus.path}", robot)
     assert isinstance(ad, DynamixelAdapter) and ad.actuation == "displacement" and ad.control == "position"
     first = ad.connect()
@@ -126,10 +127,11 @@ def test_current_control_sets_the_mode_and_commands_tensions(tmp_path, bus):
         ad.close()
 
 
-def test_hardware_error_is_a_fault_naming_servo_and_tendon_then_torque_off(tmp_path):
+@pytest.mark.parametrize("fast", [False, True], ids=["sync-read", "fast-sync-read"])
+def test_hardware_error_is_a_fault_naming_servo_and_tendon_then_torque_off(tmp_path, fast):
     emu = DynamixelEmulator(IDS, overload_after=6, fault_id=12)   # connect writes the hold goals once
     emu.start()
-    robot = load_robot(robot_file(tmp_path))
+    robot = load_robot(robot_file(tmp_path, drive={"fast_sync_read": fast}))
     ad = DynamixelAdapter(emu.path, robot)
     try:
         ad.connect()
@@ -137,7 +139,7 @@ def test_hardware_error_is_a_fault_naming_servo_and_tendon_then_torque_off(tmp_p
             ad.send(k, np.zeros(4))
             ad.read()
         ad.send(5, np.zeros(4))
-        with pytest.raises(AdapterFault, match=r"servo 12 \(tendon_3\): hardware error: overload"):
+        with pytest.raises(AdapterFault, match=r"servo 12 \(tendon_3\): hardware error: overload \(during (fast )?sync read"):
             ad.read()
         ad.stop(np.zeros(4))                                          # what the executor does next
         assert all(not s.torque for s in emu.servos.values())

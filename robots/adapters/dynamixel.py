@@ -86,6 +86,7 @@ class DynamixelAdapter(Adapter):
         self.current_unit = float(drive.get("current_unit") or 0.00269)
         self.torque_off_on_stop = bool(drive.get("torque_off_on_stop", True))
         self.latency_timer_ms = float(drive.get("latency_timer_ms") or 16.0)
+        self.fast_sync_read = bool(drive.get("fast_sync_read", False))
         self.timeout_s = timeout_s          # unused: answers time out in the SDK ([drive] latency_timer_ms)
         self.read_block_s = 0.002
         self.port = None
@@ -141,9 +142,38 @@ class DynamixelAdapter(Adapter):
         if result != COMM_SUCCESS:
             raise AdapterFault(f"{self.where}: sync write of {len(self.ids)} servos failed: {self.ph.getTxRxResult(result)}")
 
+    def _fast_sync_read(self) -> tuple[np.ndarray, np.ndarray]:
+        """The same through FAST_SYNC_READ: one status packet for all servos (X series firmware
+        >= 45), with each servo's error byte inside it."""
+        from dynamixel_sdk import BROADCAST_ID, COMM_SUCCESS
+
+        n = len(self.ids)
+        result = self.ph.syncReadTx(self.port, ADDR_PRESENT, PRESENT_LEN, list(self.ids), n, True)
+        if result != COMM_SUCCESS:
+            raise AdapterFault(f"{self.where}: fast sync read request failed: {self.ph.getTxRxResult(result)}")
+        data, result, _ = self.ph.fastSyncReadRx(self.port, BROADCAST_ID, (PRESENT_LEN + 4) * n)
+        if result != COMM_SUCCESS:
+            raise AdapterFault(f"{self.where}: no answer to fast sync read of servos {self.ids}: "
+                               f"{self.ph.getTxRxResult(result)} (a servo unpowered, or firmware without fast sync read?)")
+        raw = bytes(data)
+        pos, cur = np.empty(n), np.empty(n)
+        step = PRESENT_LEN + 4
+        for i, sid in enumerate(self.ids):
+            seg = raw[i * step:(i + 1) * step]
+            if len(seg) < PRESENT_LEN + 2 or seg[1] != sid:
+                raise AdapterFault(f"{self.where}: fast sync read: answer for servo {sid} missing or out of order")
+            if seg[0] & 0x80:
+                self._hardware_fault(i, "fast sync read")
+            cur[i] = int.from_bytes(seg[2:4], "little", signed=True)
+            pos[i] = int.from_bytes(seg[8:12], "little", signed=True)
+        return pos, cur
+
     def _sync_read(self) -> tuple[np.ndarray, np.ndarray]:
         """Present position (ticks) and current (units) of every servo: one SYNC_READ."""
         from dynamixel_sdk import COMM_SUCCESS
+
+        if self.fast_sync_read:
+            return self._fast_sync_read()
 
         result = self.ph.syncReadTx(self.port, ADDR_PRESENT, PRESENT_LEN, list(self.ids), len(self.ids), False)
         if result != COMM_SUCCESS:

@@ -9,6 +9,7 @@ What it implements, from the ROBOTIS protocol 2.0 e-manual:
   manual's table, computed here), status packets (instruction 0x55) with the error byte
   (bit 7 = hardware alert, low bits = result: 3 CRC error, 4 data range, 5 data length, 7 access);
 * instructions PING, READ, WRITE, SYNC_READ (0x82: one status packet per listed id, in order),
+  FAST_SYNC_READ (0x8A: one status packet holding every servo's error, id, data and CRC),
   SYNC_WRITE (0x83: no answer), REBOOT; a packet whose CRC fails is answered with error 3 when
   addressed to one servo, ignored when broadcast;
 * the control-table addresses the adapter uses (XM430-W350): 0 model number, 6 firmware version,
@@ -41,7 +42,7 @@ import time
 import tty
 
 HEADER = b"\xff\xff\xfd\x00"
-PING, READ, WRITE, REBOOT, STATUS, SYNC_READ, SYNC_WRITE = 0x01, 0x02, 0x03, 0x08, 0x55, 0x82, 0x83
+PING, READ, WRITE, REBOOT, STATUS, SYNC_READ, SYNC_WRITE, FAST_SYNC_READ = 0x01, 0x02, 0x03, 0x08, 0x55, 0x82, 0x83, 0x8A
 BROADCAST = 0xFE
 ERR_CRC, ERR_RANGE, ERR_LENGTH, ERR_ACCESS, ALERT = 0x03, 0x04, 0x05, 0x07, 0x80
 MODEL_XM430_W350, FIRMWARE = 1020, 48
@@ -250,6 +251,20 @@ class DynamixelEmulator:
                 s.step()
                 out += self._status(s, 0, bytes(s.table[address:address + length]))
             return out
+        if instruction == FAST_SYNC_READ:
+            # one status packet for all: [error, id, data, crc] per servo, the last crc being the packet's
+            address, length = struct.unpack("<HH", params[:4])
+            listed = [self.servos[sid] for sid in params[4:] if sid in self.servos]
+            if not listed:
+                return b""
+            size = 1 + (length + 4) * len(listed)
+            data = bytearray(HEADER + bytes([BROADCAST]) + struct.pack("<H", size) + bytes([STATUS]))
+            for k, s in enumerate(listed):
+                s.step()
+                data += bytes([s.error_byte(), s.id]) + bytes(s.table[address:address + length])
+                if k < len(listed) - 1:
+                    data += struct.pack("<H", crc16(bytes(data)))
+            return bytes(data) + struct.pack("<H", crc16(bytes(data)))
         if instruction == REBOOT:
             out = b""
             for s in targets:

@@ -74,6 +74,8 @@ DRIVE = {
     "latency_timer_ms": Field(float, required=False, default=16.0, unit="ms", check="positive",
                               doc="USB-serial latency timer (FTDI default 16 ms; 1 ms when set so): a servo "
                                   "answer times out after 2 x this + 2 ms + transfer"),
+    "fast_sync_read": Field(bool, required=False, default=False,
+                            doc="read all servos with one FAST_SYNC_READ status packet (X series firmware >= 45)"),
     "torque_off_on_stop": Field(bool, required=False, default=True,
                                 doc="a safe stop (fault, e-stop, shutdown) holds the last setpoint, then turns "
                                     "torque off; false keeps torque on, holding"),
