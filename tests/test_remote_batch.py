@@ -189,3 +189,33 @@ def test_cli_remote_batch_json(tmp_path):
         assert data["done"] == 2 and data["remote"] == router and sum(data["jobs_by_service"].values()) == 2
     finally:
         stop_all([rproc, svc])
+
+
+@pytest.mark.slow
+def test_services_with_their_own_key_each_plan_their_share_once(tmp_path):
+    """With per-service addressing (tests/addressable_service.py: the real PlanService plus its
+    own plan/<id> queryable) every job is planned by exactly one service, spread over both."""
+    from pathlib import Path
+
+    from planner.client import PlanClient
+    from planner.remote_batch import service_plan_key
+
+    helper = str(Path(__file__).resolve().parent / "addressable_service.py")
+    spec = write_spec(tmp_path / "spec.toml", 8)
+    router, rproc = start_router()
+    services = [Proc([sys.executable, helper, "--connect", router], name="addressable") for _ in range(2)]
+    try:
+        for s in services:
+            assert s.wait_stderr("addressable:", 180), s.stderr()
+        ids = [s.stderr().split("addressable: ", 1)[1].split()[0] for s in services]
+        data = run_remote_batch(spec, tmp_path / "out", router, wait_s=60, timeout_s=120)
+        assert data["done"] == 8 and data["addressing"] == "per-service", data
+        assert set(data["jobs_by_service"]) == set(ids)
+        assert {j["name"]: j["checksum"] for j in index_jobs(tmp_path / "out")} == local_checksums(spec)
+        with PlanClient(connect=[router], timeout_s=10) as client:
+            for sid in ids:
+                (reply,) = [r for r in client.session.get(service_plan_key("seed001-tdcr", sid) + "?ping", timeout=3)]
+                planned = json.loads(reply.ok.payload.to_bytes())["counts"]["ok"] - 2   # minus the probe and this ping
+                assert planned == data["jobs_by_service"][sid]                        # nobody planned a job twice
+    finally:
+        stop_all([rproc, *services])
