@@ -30,4 +30,5 @@ def test_time_scale_compresses_the_series():
     u = np.array([0.2, 0.2, 0.2, 0.2])
     out = replay(robot, np.array([0.0, 0.1]), np.stack([u, u]), settle=0.05, time_scale=10.0)
     assert out["settings"]["time_scale"] == 10.0
-    assert out["steps"] == int(round(0.05 / 1e-5)) + int(round(0.01 / 1e-5))
+    dt = out["settings"]["dt_s"]
+    assert out["steps"] == int(round(0.05 / dt)) + int(round(0.01 / dt))      # 0.1 s played in 0.01 s

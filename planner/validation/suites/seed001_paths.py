@@ -13,11 +13,12 @@ model's self-consistency, not a fidelity claim. The independent references are (
 hardware tracking errors, Table 1, reported beside each path in ``paper_rows`` (not targets: no
 data to replay against), and (b) the planned tensions replayed in PyElastica, an explicit discrete
 Cosserat rod code the product did not write (:mod:`planner.validation.elastica_replay`: tendons
-as distributed forces and couples from straight pieces between routing points at every node; axial
-and shear stiffness softened 100x and rotary inertia scaled 100x so that a 1e-5 s explicit step
-is stable; the 20 s paths played 10x faster with the damping coefficient divided by 10 so that
-the damping forces along the path are those of real time; replays at 5x and 10x agree to 0.02 %
-of the diagonal on the horizontal path, so the time scaling is converged). Target: max tracking
+as distributed forces and couples from straight pieces between 4 routing points per element, 16
+elements; axial and shear stiffness softened 30x and rotary inertia scaled 100x so that a 5e-6 s
+explicit step is stable; the 20 s paths played 10x faster with the damping coefficient divided
+by 10, so that the damping forces along the path are those of real time and only inertia grows,
+by 100x, which on these slow paths is small: with an earlier set-up of the replay the horizontal
+path gave 0.961 % at 5x and 0.945 % at 10x, so the time scaling is converged to ~0.02 %). Target: max tracking
 error <= 1 % of the diagonal on every path (all six in the full run; the first quick path in
 ``--quick``). The product's forward
 dynamics is held to an independent engine by ``sorosim-dynamics`` (SoRoSim tip-release tests).
