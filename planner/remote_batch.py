@@ -10,7 +10,7 @@ wherever it runs. How the work is spread:
   services x ``per_service``);
 * **addressing**: a service that also answers on its own key ``crp/@v1/<robot>/plan/<id>``
   (probed once with ``?ping``) gets jobs there, least loaded first: each job is planned by one
-  service and N services give N times the throughput. A service that only has the shared key
+  service and N services give N times the throughput (``crp serve`` declares that key). A service that only has the shared key
   ``crp/@v1/<robot>/plan`` is queried there, and zenoh delivers such a query to *every* matching
   queryable (they are not declared complete): all services plan every job and the first answer
   is kept. That is fail-over, not load sharing (the batch is correct, not faster); the result's
@@ -81,11 +81,10 @@ class ServiceCount:
 
 
 def service_plan_key(robot: str, service_id: str) -> str:
-    """``crp/@v1/<robot>/plan/<service id>``: one service's own plan queryable, where a service
-    offers it (see the module doc); queries there reach that service only."""
+    """``crp/@v1/<robot>/plan/<service id>`` (:func:`planner.service.keys.service_plan_key`)."""
     from planner.service import keys
 
-    return f"{keys.plan_key(robot)}/{keys.check_chunk(service_id, 'service id')}"
+    return keys.service_plan_key(robot, service_id)
 
 
 def _decode(payload) -> Any:

@@ -193,21 +193,17 @@ def test_cli_remote_batch_json(tmp_path):
 
 @pytest.mark.slow
 def test_services_with_their_own_key_each_plan_their_share_once(tmp_path):
-    """With per-service addressing (tests/addressable_service.py: the real PlanService plus its
-    own plan/<id> queryable) every job is planned by exactly one service, spread over both."""
-    from pathlib import Path
-
+    """`crp serve` answers on its own key plan/<id> too: every job is planned by exactly one
+    service, spread over both (on the shared key every service plans each job)."""
     from planner.client import PlanClient
     from planner.remote_batch import service_plan_key
 
-    helper = str(Path(__file__).resolve().parent / "addressable_service.py")
     spec = write_spec(tmp_path / "spec.toml", 8)
     router, rproc = start_router()
-    services = [Proc([sys.executable, helper, "--connect", router], name="addressable") for _ in range(2)]
+    ids = ["svc-a", "svc-b"]
+    services = [start_service([], connect=[router], extra=["--id", sid]) for sid in ids]
     try:
-        for s in services:
-            assert s.wait_stderr("addressable:", 180), s.stderr()
-        ids = [s.stderr().split("addressable: ", 1)[1].split()[0] for s in services]
+        ready(*services)
         data = run_remote_batch(spec, tmp_path / "out", router, wait_s=60, timeout_s=120)
         assert data["done"] == 8 and data["addressing"] == "per-service", data
         assert set(data["jobs_by_service"]) == set(ids)

@@ -166,7 +166,7 @@ def test_block_denies_by_default_and_names_one_subject_per_role():
     by_id = {r["id"]: r for r in block["rules"]}
     assert by_id["planner-ingress-put"]["key_exprs"] == [TRAJECTORY]
     assert by_id["executor-egress-put"]["key_exprs"] == [TRAJECTORY]
-    assert by_id["operator-ingress-query"]["key_exprs"] == [PLAN, f"{BASE}/executor/*/cmd"]
+    assert by_id["operator-ingress-query"]["key_exprs"] == [PLAN, f"{PLAN}/*", f"{BASE}/executor/*/cmd"]
     assert "operator-ingress-put" not in rule_ids and "executor-ingress-query" not in rule_ids
     users = acl.access_control([ROBOT, "other"], by="usrpwd", executor_ids=["lab1"])
     assert {s["id"]: s["usernames"] for s in users["subjects"]}["executor-subject"] == ["executor"]

@@ -49,7 +49,7 @@ def _keys(robot: str, executor_ids: Sequence[str] | None) -> dict[str, list[str]
     base = f"{keys.PREFIX}/{robot}"
     ids = [keys.check_chunk(i, "executor id") for i in executor_ids] if executor_ids else ["*"]
     return {
-        "plan": [f"{base}/plan"],
+        "plan": [f"{base}/plan", f"{base}/plan/*"],   # shared key and each service's own
         "trajectory": [f"{base}/trajectory"],
         "cmd": [f"{base}/executor/{i}/cmd" for i in ids],
         "load": [f"{base}/executor/{i}/load" for i in ids],

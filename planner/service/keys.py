@@ -20,6 +20,12 @@ def plan_key(robot: str) -> str:
     return f"{PREFIX}/{check_chunk(robot)}/plan"
 
 
+def service_plan_key(robot: str, service_id: str) -> str:
+    """One service's own plan queryable ``crp/@v1/<robot>/plan/<service id>``: a query there
+    reaches that service only (the shared key reaches every service: fail-over, not spreading)."""
+    return f"{plan_key(robot)}/{check_chunk(service_id, 'service id')}"
+
+
 def trajectory_key(robot: str) -> str:
     return f"{PREFIX}/{check_chunk(robot)}/trajectory"
 

@@ -105,8 +105,11 @@ class PlanService:
         # a daemon waits for its router to come up (a client, e.g. crp plan --remote, fails at once)
         self.session = open_session(self.config.zenoh, {"connect/timeout_ms": 60_000} if self.config.zenoh.connect else None)
         for name in self.robots:
-            self._queryables.append(self.session.declare_queryable(
-                keys.plan_key(name), lambda q, robot=name: self._on_query(q, robot)))
+            # the shared key (any service answers: fail-over) and this service's own key (a client
+            # that spreads a batch over services sends each job to one of them)
+            for key in (keys.plan_key(name), keys.service_plan_key(name, self.config.service_id)):
+                self._queryables.append(self.session.declare_queryable(
+                    key, lambda q, robot=name: self._on_query(q, robot)))
             self._tokens.append(self.session.liveliness().declare_token(
                 keys.planner_token(name, self.config.service_id)))
         self.log(f"ready: {', '.join(keys.plan_key(n) for n in self.robots)} "
