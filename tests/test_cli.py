@@ -75,12 +75,10 @@ def test_validate_all_reports_every_suite_and_a_crash(monkeypatch):
     import planner.validation as validation
     from planner.cli.commands import validate
 
-    real = validation.run_suite
-
     def fake(name, quick=False, progress_factory=None):
         if name == "boom":
             raise RuntimeError("suite exploded")
-        return real(name, quick=quick, progress_factory=progress_factory)
+        return {**validation.suite_result(name, [validation.case("x", 0.0, "", 1.0, "lower")]), "quick": quick}
 
     monkeypatch.setattr(validation, "run_suite", fake)
     args = argparse.Namespace(quick=True, jobs=1)

@@ -16,7 +16,7 @@ def test_held_tensions_settle_on_the_product_statics():
 
     robot = load_robot("seed001-tdcr")
     u = np.array([0.2, 2.0, 0.2, 0.2])
-    out = replay(robot, np.array([0.0, 0.01]), np.stack([u, u]), settle=0.4)
+    out = replay(robot, np.array([0.0, 0.01]), np.stack([u, u]), settle=0.3)
     ref = get_model("cosserat", robot, actuation="tension").forward(u).tip_position
     assert out["settings"]["engine"] == "PyElastica"
     # the seed001 tracking target is 1 % of the 0.113 m diagonal; the static agreement must sit well inside it
