@@ -500,7 +500,10 @@ def outside_cases(seeds=range(1)) -> list[Case]:
 def case_set(quick: bool = False) -> list[Case]:
     """Singles (every library effect), pairs, no-effect, out-of-library and poor-protocol cases."""
     if quick:
-        return (single_cases([0]) + [pair_cases([0])[i] for i in (1, 3)] + none_cases([0]) + outside_cases([0])
+        # singles spread across the library (4 of 7: the quick run of `crp validate --all` has 10 min)
+        singles = single_cases([0])
+        return ([singles[i] for i in (0, 2, 4, 6)] + [pair_cases([0])[i] for i in (1, 3)] + none_cases([0])
+                + outside_cases([0])
                 + [Case("poor-backlash-0", ("backlash",), seed=97000, protocol="poor", steps=4)])
     return (single_cases([0, 1, 2]) + pair_cases([0, 1]) + none_cases([0, 1, 2]) + outside_cases([0, 1, 2])
             + [Case(f"poor-{e}-0", (e,), seed=97000 + k, protocol="poor", steps=4)

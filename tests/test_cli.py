@@ -87,3 +87,12 @@ def test_validate_all_reports_every_suite_and_a_crash(monkeypatch):
     assert [r["suite"] for r in out.data["suites"]] == ["ec-model", "boom"]
     assert out.data["suites"][0]["quick"] is True and out.data["suites"][0]["pass"]
     assert out.data["crashed"] == ["boom"] and "suite exploded" in out.data["suites"][1]["error"]
+
+
+def test_every_suite_names_its_independent_reference():
+    import re
+
+    from planner.validation import _suite_modules
+
+    for name, module in _suite_modules().items():
+        assert re.search(r"independent reference", module.__doc__ or "", re.I), name

@@ -2,6 +2,8 @@
 error on the held-out lines (interleaved blocks of whole sweep lines, see
 :mod:`planner.datasets.armlab` and ``docs/datasets.md``).
 
+Independent reference: the ARM-Lab group's measured grid (tracker positions of the real robot).
+
 The issue names no number for this robot; the targets are ours and stated here: held-out mean tip
 error <= 5 mm (the OpenCR bar) and held-out / train mean error <= 1.25 (the fit carries over to
 grid regions it never saw)."""

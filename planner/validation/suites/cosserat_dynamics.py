@@ -2,6 +2,10 @@
 something the time stepping was not built from: the statics (a held equilibrium stays put, a
 slow ramp ends on the static solution), energy conservation of the undamped rod to the order of
 the scheme, the observed order of convergence in dt, and scipy single shooting of one time step.
+
+Independent reference: solutions the time stepping did not produce (the product's statics, energy
+conservation, convergence orders, scipy single shooting); the fidelity of the dynamics against
+another engine is in ``sorosim-dynamics`` (SoRoSim) and ``seed001-paths`` (PyElastica).
 """
 
 from __future__ import annotations

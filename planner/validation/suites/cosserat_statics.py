@@ -1,7 +1,11 @@
 """``crp validate cosserat-statics``: internal consistency of the Cosserat statics, each against an
 independent solution: the exact constant-curvature solution (Kirchhoff rod, no gravity or external
 load, parallel routing), scipy single shooting of the same equations, a much finer discretisation,
-and the inverse checked by the forward model."""
+and the inverse checked by the forward model.
+
+Independent reference: the exact constant-curvature solution and scipy shooting; the fidelity
+against other codes is in ``sorosim-statics`` (SoRoSim) and ``tdcr-modeling`` (the peer's C++).
+"""
 
 from __future__ import annotations
 
@@ -119,4 +123,6 @@ def run(progress_factory=None, quick: bool = False) -> dict:
     cases.append(case("inverse then forward: max tip error (reachable targets)", inv["worst_m"], "m", 1e-6, "lower"))
     cases.append(case("inverse: smallest tension minus preload", inv["min_tension"] - inv["preload"], "N", 0.0, "higher"))
     cases.append(case("inverse: max tension minus limit", inv["max_tension"] - inv["limit"], "N", 0.0, "lower"))
-    return suite_result(SUITE, cases, convergence=convergence_table(), inverse=inv)
+    # the convergence table (12 discretisations against a degree-6 reference) is a report, not a
+    # case: full runs only
+    return suite_result(SUITE, cases, convergence=None if quick else convergence_table(), inverse=inv)

@@ -1,5 +1,8 @@
 """``crp validate diagnosis``: the sim-to-real diagnosis on recordings whose effect is withheld.
 
+Independent reference: recordings from a generator whose effects are formulated differently from
+the effect library the diagnosis searches (never the library's own forward model).
+
 The recordings come from the generator of the test suite (``tests/diagnosis_generator.py``): a
 discrete-disk robot whose effects are formulated differently from the effect library (friction as a
 stick band at every disk, a soft-mesh backlash, a two-term Prony creep, link-wise compression, ...),

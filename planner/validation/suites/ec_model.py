@@ -1,5 +1,9 @@
 """``crp validate ec-model``: the EC model's defining properties (seed 000, eqs. 12-23) and the CC
-round trip, checked numerically over the whole envelope rather than at a few points."""
+round trip, checked numerically over the whole envelope rather than at a few points.
+
+Independent reference: seed 000's equations and stated properties of the EC map (a property
+check of the EC model; its comparison with the paper's measurements is in ``ec-comparison``).
+"""
 
 from __future__ import annotations
 

@@ -4,6 +4,8 @@ and mid/tip holding wrenches, which vanish at t = 0; it then swings under gravit
 Kelvin-Voigt damping for 10 s. The product's motion (BDF-alpha, started from the accelerations of
 the released rod) is compared with the reference's mid-point and tip at every 5 ms sample.
 
+Independent reference: SoRoSim's tip-release solutions (another Cosserat code).
+
 Per test: RMS and max over time of the position error, as % of the rod length; the table reports
 the worst test of each rod. The reference stores positions to 0.1 mm (~0.02 % of L).
 """

@@ -1,7 +1,9 @@
 """``crp validate stiff-flop``: the pneumatic STIFF-FLOP model of seed 003 against what the paper
 reports (Fig. 4, Table 2, eqs. 11 and 13, the discretisation statement, the hardware MAE) and
 against references it did not make: the analytic NR threshold, the plain numpy loop, and synthetic
-force data from a finer model with a friction indenter.
+force data from a finer model with a friction indenter. Independent reference: the paper's
+reported numbers and those references (the synthetic force data do not come from the estimator's
+model: 400 sections, a base-frame friction indenter).
 
 * chamber laws: agreement at small strain, divergence with strain in the direction of Fig. 4 and
   Table 2, the NR threshold, the fitted eqs. (11) and (13) as checks of the numerical solutions,

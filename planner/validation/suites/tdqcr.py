@@ -1,5 +1,8 @@
 """``crp validate tdqcr``: the subsegment statics of seed 004 on ``seed004-tdqcr``.
 
+Independent reference: the 1R PRB and Cosserat models of the same rod (other formulations) and
+seed 004's figures and capstan law.
+
 * mu = 0, no gravity, all springs alike: against the 1R PRB model (``prbm``, one spring joint per
   subsegment, EI = k_joint l) and the Cosserat rod of the same bending stiffness. The PRB model
   shares the tendon path (straight between disks) and must agree closely; the Cosserat rod has
