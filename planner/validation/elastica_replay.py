@@ -18,7 +18,8 @@ What is changed from the physical rod so that explicit stepping at real time is 
 tracked path takes 20 s): the axial and shear stiffness are divided by ``soften`` (default 30;
 under the 1-8 N tendon loads the axial strain stays below 0.2 %; on the diagonal path's end pose
 softening 100x moves the static tip by 1.4 mm, 30x by 0.6 mm, 10x by 1.0 mm against the
-product's statics, so at 30x what remains is the discretisation), and the rotational inertia of
+product's statics, so at 30x what remains is the discretisation: 0.56 mm there with 16
+elements, 0.37 mm with 20, the default), and the rotational inertia of
 each element is multiplied by ``rotary_scale`` (rotary inertia of a 1 mm wire is ~1e-5 of its
 bending dynamics).
 Time is *not* scaled: the replay runs the path's own 20 s, so nothing about the dynamics needs
@@ -107,7 +108,7 @@ def _kernel():
     return loads
 
 
-def replay(robot, times, tensions, *, n_elem: int = 16, dt: float = 5e-6, soften: float = 30.0,
+def replay(robot, times, tensions, *, n_elem: int = 20, dt: float = 4e-6, soften: float = 30.0,
            rotary_scale: float = 100.0, damping: float = 2.0, settle: float = 1.0, settle_damping: float = 40.0,
            gravity: bool = True, clamp_stub: float = 0.1, time_scale: float = 1.0,
            routing_per_element: int = 4) -> dict:

@@ -1,7 +1,7 @@
 """``crp validate seed001-paths``: the six demand paths of seed 001 on seed001-tdcr, planned by
-per-step inverse dynamics at 100 Hz (the paper's control rate) and then verified by an
-independent forward simulation of the planned tensions at a 4x finer time step (tensions
-interpolated linearly). The tracking error is the tip distance in the demand plane (x, y; the
+per-step inverse dynamics at 100 Hz (the paper's control rate) and then replayed by the same
+model's forward simulation at a 4x finer time step (tensions interpolated linearly) and in
+PyElastica (below). The tracking error is the tip distance in the demand plane (x, y; the
 axis along the backbone is free, as in the paper) at every plan sample, in mm and in % of the
 0.113 m quadrant diagonal the paper reports against (Table 1: 4.5-9.3 % on hardware; the target
 here, 0.1 %, is for the model's own consistency). Every plan keeps every tension within
@@ -13,14 +13,16 @@ model's self-consistency, not a fidelity claim. The independent references are (
 hardware tracking errors, Table 1, reported beside each path in ``paper_rows`` (not targets: no
 data to replay against), and (b) the planned tensions replayed in PyElastica, an explicit discrete
 Cosserat rod code the product did not write (:mod:`planner.validation.elastica_replay`: tendons
-as distributed forces and couples from straight pieces between 4 routing points per element, 16
-elements; axial and shear stiffness softened 30x and rotary inertia scaled 100x so that a 5e-6 s
+as distributed forces and couples from straight pieces between 4 routing points per element, 20
+elements; axial and shear stiffness softened 30x and rotary inertia scaled 100x so that a 4e-6 s
 explicit step is stable; the 20 s paths played 10x faster with the damping coefficient divided
 by 10, so that the damping forces along the path are those of real time and only inertia grows,
 by 100x, which on these slow paths is small: with an earlier set-up of the replay the horizontal
 path gave 0.961 % at 5x and 0.945 % at 10x, so the time scaling is converged to ~0.02 %). Target: max tracking
 error <= 1 % of the diagonal on every path (all six in the full run; the first quick path in
-``--quick``). The product's forward
+``--quick``). Measured on the development machine: horizontal 0.30 %, vertical 0.27 %, diagonal
+0.60 % with 16 elements; square 1.03 % with 16, 0.88 % with 20 elements (the default); circle
+and s-shape not yet measured one by one (the full run does). The product's forward
 dynamics is held to an independent engine by ``sorosim-dynamics`` (SoRoSim tip-release tests).
 ``--quick``: three paths drawn across the six (horizontal, diagonal, s-shape), at the same 100 Hz
 plan and 400 Hz replay as the full run; the horizon and constant-speed rows are full-run only.
