@@ -90,3 +90,25 @@ def bench_result(bench: str, figures: list[dict], ratios: list[dict], **extra) -
     out = {"bench": bench, "machine": machine(), "figures": figures, "ratios": ratios}
     out.update(extra)
     return out
+
+
+def played_lateness(executor, envelope: dict, before_start: Callable[[], object] | None = None,
+                    extra_s: float = 10.0) -> np.ndarray:
+    """Submit ``envelope`` to a started real-time executor, start it and wait until it is idle
+    or faulted again; the lateness (s) of every tick of the playback. ``before_start`` runs
+    between loading and starting (e.g. to start a flood)."""
+    verdict = executor.submit(envelope)
+    if not verdict.get("accepted"):
+        raise RuntimeError(f"bench trajectory rejected: {verdict}")
+    deadline = time.monotonic() + 5
+    while executor.mode != "ready" and time.monotonic() < deadline:
+        time.sleep(0.01)
+    if before_start is not None:
+        before_start()
+    executor.command("start").result(timeout=5)
+    mark = len(executor.lateness)
+    duration = float(envelope["trajectory"]["points"][-1]["time_from_start"])
+    deadline = time.monotonic() + duration + extra_s
+    while executor.mode not in ("idle", "fault") and time.monotonic() < deadline:
+        time.sleep(0.05)
+    return np.array(list(executor.lateness)[mark:])

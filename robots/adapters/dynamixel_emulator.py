@@ -33,13 +33,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import pty
 import select
 import struct
 import sys
-import threading
-import time
-import tty
+
+from robots.adapters.fake_device import PtyDevice
 
 HEADER = b"\xff\xff\xfd\x00"
 PING, READ, WRITE, REBOOT, STATUS, SYNC_READ, SYNC_WRITE, FAST_SYNC_READ = 0x01, 0x02, 0x03, 0x08, 0x55, 0x82, 0x83, 0x8A
@@ -158,8 +156,10 @@ class Servo:
         self.put("present_velocity", int(round(self._pos - old)), 4, signed=True)
 
 
-class DynamixelEmulator:
+class DynamixelEmulator(PtyDevice):
     """Servos with ``ids`` on one pseudo-terminal bus; :meth:`start` serves on a thread."""
+
+    thread_name = "dynamixel-emulator"
 
     def __init__(self, ids=(1, 2, 3, 4), *, positions: dict[int, int] | None = None, lag_steps: float = 0.0,
                  ticks_per_ma: float = 0.5, overload_after: int | None = None, fault_id: int | None = None,
@@ -173,12 +173,8 @@ class DynamixelEmulator:
         self.packets = 0
         self.crc_errors = 0
         self.events: list[tuple[str, int, int]] = []   # (what, id, value)
-        self.master, self.slave = pty.openpty()
-        tty.setraw(self.slave)
-        self.path = os.ttyname(self.slave)
         self._buf = bytearray()
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__()
 
     # -- protocol ----------------------------------------------------------------------------
     def _status(self, servo: Servo, result: int = 0, params: bytes = b"") -> bytes:
@@ -333,20 +329,6 @@ class DynamixelEmulator:
                 except OSError:
                     return
 
-    def start(self) -> str:
-        self._thread = threading.Thread(target=self.serve, name="dynamixel-emulator", daemon=True)
-        self._thread.start()
-        return self.path
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
 
 def main(argv: list[str] | None = None) -> int:

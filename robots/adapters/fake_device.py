@@ -17,7 +17,6 @@ import os
 import pty
 import sys
 import threading
-import time
 import tty
 
 import numpy as np
@@ -25,7 +24,41 @@ import numpy as np
 from robots.adapters.serial import PROTOCOL, LineLink
 
 
-class FakeDevice:
+class PtyDevice:
+    """An emulated device on a pseudo-terminal: the slave end is what an adapter opens
+    (:attr:`path`); :meth:`serve` (the subclass's) answers on the master end, on a thread."""
+
+    thread_name = "pty-device"
+
+    def __init__(self) -> None:
+        self.master, self.slave = pty.openpty()
+        tty.setraw(self.slave)  # the slave keeps raw settings until the adapter opens it
+        self.path = os.ttyname(self.slave)
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+
+    def serve(self) -> None:
+        raise NotImplementedError
+
+    def start(self) -> str:
+        self._thread = threading.Thread(target=self.serve, name=self.thread_name, daemon=True)
+        self._thread.start()
+        return self.path
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout=1.0)
+        for fd in (self.master, self.slave):
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+
+
+class FakeDevice(PtyDevice):
+    thread_name = "fake-device"
+
     def __init__(self, n: int = 4, actuation: str = "displacement", names: list[str] | None = None, *,
                  initial=None, lag_steps: float = 0.0, silent_after: int | None = None,
                  fault_after: int | None = None, record: str | None = None) -> None:
@@ -40,11 +73,7 @@ class FakeDevice:
         self.received: list[str] = []
         self.sets = 0
         self.held: np.ndarray | None = None
-        self.master, self.slave = pty.openpty()
-        tty.setraw(self.slave)  # the slave keeps raw settings until the adapter opens it
-        self.path = os.ttyname(self.slave)
-        self._stop = threading.Event()
-        self._thread: threading.Thread | None = None
+        super().__init__()
 
     def _log(self, line: str) -> None:
         self.received.append(line)
@@ -102,20 +131,6 @@ class FakeDevice:
                 except Exception:
                     return
 
-    def start(self) -> str:
-        self._thread = threading.Thread(target=self.serve, name="fake-device", daemon=True)
-        self._thread.start()
-        return self.path
-
-    def close(self) -> None:
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=1.0)
-        for fd in (self.master, self.slave):
-            try:
-                os.close(fd)
-            except OSError:
-                pass
 
 
 def main(argv: list[str] | None = None) -> int:

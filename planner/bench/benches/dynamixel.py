@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.bench import bench_result, figure, ratio
+from planner.bench import bench_result, figure, played_lateness, ratio
 
 BENCH = "dynamixel"
 SUMMARY = "Dynamixel adapter: sync write + read exchange and executor tick jitter at 500 Hz, 4 emulated servos"
@@ -104,18 +104,7 @@ def executor_jitter(robot, link: str, traj, rate_hz: float, tmp: Path) -> tuple[
     ex = Executor(robot, DynamixelAdapter(link, robot), log_path=str(tmp / "bench.log"), key=key, rate_hz=rate_hz,
                   rt_priority=50, max_late_s=1.0).start()
     try:
-        verdict = ex.submit(make_envelope(traj.to_dict(), key))
-        if not verdict.get("accepted"):
-            raise RuntimeError(f"bench trajectory rejected: {verdict}")
-        deadline = time.monotonic() + 5
-        while ex.mode != "ready" and time.monotonic() < deadline:
-            time.sleep(0.01)
-        ex.command("start").result(timeout=5)
-        mark = len(ex.lateness)
-        deadline = time.monotonic() + traj.duration + 10
-        while ex.mode not in ("idle", "fault") and time.monotonic() < deadline:
-            time.sleep(0.05)
-        samples = np.array(list(ex.lateness)[mark:])
+        samples = played_lateness(ex, make_envelope(traj.to_dict(), key))
         info = {"mode": ex.mode, "fault": ex.fault}
     finally:
         ex.close()

@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from planner.bench import bench_result, figure, ratio
+from planner.bench import bench_result, figure, played_lateness, ratio
 
 BENCH = "service"
 SUMMARY = ("zenoh plan round trip (overhead isolated), executor loop jitter at 500 Hz / 1 kHz vs plain Python, "
@@ -176,20 +176,16 @@ def executor_loop(rate_hz: float, traj, key: bytes, rt_priority: int | None = No
         attacker = None
         try:
             time.sleep(0.2)
-            verdict = ex.submit(make_envelope(traj.to_dict(), key))
-            if not verdict.get("accepted"):
-                raise RuntimeError(f"bench trajectory rejected: {verdict}")
-            if flood:   # the attacker is its own process: its own GIL, as on the network
+
+            def flood_on():
+                nonlocal attacker
                 attacker = Proc([sys.executable, "-c", FLOOD_SCRIPT, endpoint, str(traj.duration + 2.0)], name="flood")
                 if not attacker.wait_stderr("flooding", 30):
                     raise RuntimeError(f"flood process did not start: {attacker.stderr()[-500:]}")
                 time.sleep(0.3)
-            ex.command("start").result(timeout=5)
-            mark = len(ex.lateness)
-            deadline = time.monotonic() + traj.duration + 10
-            while ex.mode not in ("idle", "fault") and time.monotonic() < deadline:
-                time.sleep(0.05)
-            samples = np.array(list(ex.lateness)[mark:])
+
+            # the attacker is its own process: its own GIL, as on the network
+            samples = played_lateness(ex, make_envelope(traj.to_dict(), key), flood_on if flood else None)
             info["fault"] = ex.fault
             info["completed"] = bool(ex.completed and ex.completed[-1]["how"] == "completed")
         finally:
