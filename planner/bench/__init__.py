@@ -112,3 +112,18 @@ def played_lateness(executor, envelope: dict, before_start: Callable[[], object]
     while executor.mode not in ("idle", "fault") and time.monotonic() < deadline:
         time.sleep(0.05)
     return np.array(list(executor.lateness)[mark:])
+
+
+def plain_loop(rate_hz: float, seconds: float) -> np.ndarray:
+    """The control-loop baseline: sleep to each deadline, do nothing; lateness (s) of every
+    wake-up (what the machine gives any Python loop right now)."""
+    period = 1.0 / rate_hz
+    late = np.empty(int(seconds * rate_hz))
+    next_t = time.perf_counter()
+    for k in range(late.size):
+        next_t += period
+        remaining = next_t - time.perf_counter()
+        if remaining > 0:
+            time.sleep(remaining)
+        late[k] = time.perf_counter() - next_t
+    return late

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.bench import bench_result, figure, played_lateness, ratio
+from planner.bench import bench_result, figure, plain_loop, played_lateness, ratio
 
 BENCH = "dynamixel"
 SUMMARY = "Dynamixel adapter: sync write + read exchange and executor tick jitter at 500 Hz, 4 emulated servos"
@@ -80,19 +80,6 @@ def exchanges(adapter, n: int) -> np.ndarray:
         adapter.read()
         out[k] = time.perf_counter() - t0
     return out
-
-
-def plain_loop(rate_hz: float, seconds: float) -> np.ndarray:
-    period = 1.0 / rate_hz
-    late = np.empty(int(seconds * rate_hz))
-    next_t = time.perf_counter()
-    for k in range(late.size):
-        next_t += period
-        remaining = next_t - time.perf_counter()
-        if remaining > 0:
-            time.sleep(remaining)
-        late[k] = time.perf_counter() - next_t
-    return late
 
 
 def executor_jitter(robot, link: str, traj, rate_hz: float, tmp: Path) -> tuple[np.ndarray, dict]:

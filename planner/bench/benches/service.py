@@ -25,7 +25,7 @@ import time
 
 import numpy as np
 
-from planner.bench import bench_result, figure, played_lateness, ratio
+from planner.bench import bench_result, figure, plain_loop, played_lateness, ratio
 
 BENCH = "service"
 SUMMARY = ("zenoh plan round trip (overhead isolated), executor loop jitter at 500 Hz / 1 kHz vs plain Python, "
@@ -112,21 +112,6 @@ def head_of_line(client) -> float:
     answered = time.perf_counter() - t0
     thread.join()
     return answered
-
-
-def plain_loop(rate_hz: float, seconds: float) -> np.ndarray:
-    """The baseline: sleep to each deadline, do nothing; lateness of every wake-up."""
-    period = 1.0 / rate_hz
-    n = int(seconds * rate_hz)
-    late = np.empty(n)
-    next_t = time.perf_counter()
-    for k in range(n):
-        next_t += period
-        remaining = next_t - time.perf_counter()
-        if remaining > 0:
-            time.sleep(remaining)
-        late[k] = time.perf_counter() - next_t
-    return late
 
 
 FLOOD_SCRIPT = """
