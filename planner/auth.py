@@ -210,6 +210,33 @@ class Verifier:
         return kid
 
 
+def claimed_key_id(message: Any) -> str:
+    """The key id a message claims to be signed with (unverified: for audit records), or
+    ``anonymous``."""
+    auth = message.get("auth") if isinstance(message, dict) else None
+    kid = auth.get("key_id") if isinstance(auth, dict) else None
+    return kid[:16] if isinstance(kid, str) else "anonymous"
+
+
+class AuditThrottle:
+    """At most ``per_second`` audit records a second, so a flood of refused messages cannot
+    fill a disk or a terminal; :meth:`admit` also returns how many the last full second held
+    back (to be written as one line)."""
+
+    def __init__(self, per_second: int) -> None:
+        self.per_second = int(per_second)
+        self._start, self._n = 0.0, 0
+
+    def admit(self) -> tuple[bool, int]:
+        now = time.monotonic()
+        held_back = 0
+        if now - self._start > 1.0:
+            held_back = max(0, self._n - self.per_second)
+            self._start, self._n = now, 0
+        self._n += 1
+        return self._n <= self.per_second, held_back
+
+
 class ReplayGuard:
     """Nonces seen within the time window; a nonce seen twice is a replay. Only messages whose
     signature verified reach it, so its size is bounded by what the trusted keys send."""

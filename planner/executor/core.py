@@ -40,9 +40,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-from planner.auth import AuthError, ReplayGuard, Verifier
+from planner.auth import AuditThrottle, AuthError, ReplayGuard, Verifier, claimed_key_id
 from planner.execlog import ExecLog
-from planner.executor.intake import Checked, check_envelope
+from planner.executor.intake import Checked, check_envelope, rejection
 from planner.executor.limits import ExecutorLimits, Rejected
 from planner.executor.seen import SeenIds
 from planner.trajectory import Trajectory
@@ -184,6 +184,7 @@ class Executor:
         self.operators = operators or Verifier("operator")
         self.anonymous_estop = bool(cfg.anonymous_estop)
         self.replay = ReplayGuard(cfg.command_window_s)
+        self._refusal_audit = AuditThrottle(20)
         self.command_window_s = float(cfg.command_window_s)
         self.heartbeat_timeout_s = float(cfg.heartbeat_timeout_s)
         self.idle_period = 1.0 / max(1.0, min(float(cfg.idle_rate_hz), self.rate_hz))
@@ -204,13 +205,12 @@ class Executor:
         self.rt_priority = cfg.rt_priority
         self.log = ExecLog(log_path, sync_interval_s=cfg.sync_interval_s)
         self.seen = SeenIds(str(log_path) + ".ids", horizon_s=self.max_age_s + self.max_clock_skew_s)
-        realtime = self.realtime
         self._commands: queue.SimpleQueue = queue.SimpleQueue()
         self._lock = threading.Lock()
         self._closing = threading.Event()
         self._thread: threading.Thread | None = None
         self.k = 0
-        self.clock = time.perf_counter if realtime else self._virtual_clock
+        self.clock = time.perf_counter if self.realtime else self._virtual_clock
         self._vt = 0.0
         self.lateness = collections.deque(maxlen=200000)   # s, per tick (for the benchmark)
         self.mode = "idle"
@@ -234,7 +234,7 @@ class Executor:
             self.log.append("fault", urgent=True, fault={"kind": "adapter", "message": str(exc)})
             self.log.close()
             raise
-        if not realtime and hasattr(adapter, "clock"):
+        if not self.realtime and hasattr(adapter, "clock"):
             adapter.clock = self._virtual_clock
         actuation = getattr(adapter, "actuation", "")
         self.limits = limits or ExecutorLimits.from_robot(robot, actuation)
@@ -270,9 +270,7 @@ class Executor:
         try:
             checked = check_envelope(envelope, self.key, self.limits, allow_unsigned=self.allow_unsigned)
         except Rejected as exc:
-            traj_id = envelope.get("id") if isinstance(envelope, dict) else None
-            return self.reject({"accepted": False, "id": traj_id, "reason": exc.reason, "message": str(exc),
-                                "key_id": envelope.get("key_id") if isinstance(envelope, dict) else None})
+            return self.reject(rejection(envelope, exc))
         return self.accept(checked)
 
     def reject(self, verdict: dict) -> dict:
@@ -292,7 +290,7 @@ class Executor:
             if target is not None and target != self.id:
                 raise Rejected("wrong_target", f"trajectory {traj_id} is signed for executor {target!r}, "
                                                f"this is {self.id!r}")
-            if self.key is not None or "issued_at" in header:
+            if "issued_at" in header:      # always there when signed (verify_envelope requires it)
                 self._check_age(header)
             if traj_id is not None and self.key is not None and not self.seen.claim(traj_id, header.get("issued_at")):
                 raise Rejected("replay", f"trajectory {traj_id} was already received: ids are played once "
@@ -312,8 +310,8 @@ class Executor:
         except Exception as exc:
             return {"accepted": False, "id": traj_id, "reason": "internal", "message": str(exc)}
 
-    def authorize(self, message: Any) -> tuple[str, dict, str]:
-        """A command message from the network -> (command, args, who). Anything but ``status``
+    def authorize(self, message: Any) -> tuple[str, str]:
+        """A command message from the network -> (command, who). Anything but ``status``
         (and ``e-stop`` with ``anonymous_estop``) must be signed by a trusted operator key, for
         this robot and executor, fresh and not seen before; else AuthError."""
         if not isinstance(message, dict):
@@ -321,45 +319,36 @@ class Executor:
         name = message.get("command")
         if name not in COMMANDS:
             raise AuthError("malformed", f"command: got {name!r}; allowed: {', '.join(COMMANDS)}")
-        args = {k: v for k, v in message.items() if k not in ("command", "auth", "robot", "executor")}
-        if args:
-            raise AuthError("malformed", f"command {name}: unknown field '{sorted(args)[0]}'")
+        unknown = sorted(set(message) - {"command", "auth", "robot", "executor"})
+        if unknown:
+            raise AuthError("malformed", f"command {name}: unknown field '{unknown[0]}'")
         if message.get("auth") is None and (name in READ_ONLY or (name == "e-stop" and self.anonymous_estop)):
-            return name, {}, "anonymous"
+            return name, "anonymous"
         who = self.operators.verify(message, window_s=self.command_window_s, guard=self.replay,
                                     expect={"robot": self.robot.name, "executor": self.id})
-        return name, {}, who
+        return name, who
 
     def command_message(self, message: Any) -> Future:
         """The network's way in: :meth:`authorize`, then :meth:`command`. A refusal is logged
         (naming the credential, or its absence) and answered without touching the loop."""
         try:
-            name, args, who = self.authorize(message)
+            name, who = self.authorize(message)
         except AuthError as exc:
-            auth = message.get("auth") if isinstance(message, dict) else None
-            who = auth.get("key_id") if isinstance(auth, dict) and isinstance(auth.get("key_id"), str) else "anonymous"
             name = message.get("command") if isinstance(message, dict) else None
             answer = {"ok": False, "command": name if isinstance(name, str) else None, "mode": self.mode,
-                      "reason": exc.reason, "message": str(exc), "by": who[:16]}
+                      "reason": exc.reason, "message": str(exc), "by": claimed_key_id(message)}
             self._audit_refusal(answer)
             f: Future = Future()
             f.set_result(answer)
             return f
-        return self.command(name, by=who, **args)
-
-    _refusals = (0.0, 0)
+        return self.command(name, by=who)
 
     def _audit_refusal(self, answer: dict) -> None:
         """Log refused commands, at most 20 per second (a flood must not fill the disk)."""
-        now = time.monotonic()
-        start, n = self._refusals
-        if now - start > 1.0:
-            if n > 20:
-                self.log.append("note", message=f"{n - 20} more refused commands in the last second were not logged")
-            start, n = now, 0
-        n += 1
-        self._refusals = (start, n)
-        if n <= 20:
+        logged, held_back = self._refusal_audit.admit()
+        if held_back:
+            self.log.append("note", message=f"{held_back} more refused commands in the last second were not logged")
+        if logged:
             self.log.append("refused", urgent=True, **answer)
 
     def link_event(self, kind: str, message: str) -> None:

@@ -64,22 +64,35 @@ def check_envelope(envelope: Any, key: bytes | None, limits: ExecutorLimits, *,
     return Checked(header, traj)
 
 
+def rejection(envelope: Any, exc: Rejected) -> dict:
+    """The verdict for a refused envelope (parsed, or None when it never parsed)."""
+    traj_id = envelope.get("id") if isinstance(envelope, dict) and isinstance(envelope.get("id"), str) else None
+    return {"accepted": False, "id": traj_id, "reason": exc.reason, "message": str(exc),
+            "key_id": envelope.get("key_id") if isinstance(envelope, dict) else None}
+
+
+def too_large(size: int, max_bytes: int) -> Rejected | None:
+    """Refusal of a payload by its size alone (decided before it is copied or parsed)."""
+    if size > max_bytes:
+        return Rejected("too_large", f"payload of {size} bytes; this executor takes at most {max_bytes} bytes")
+    return None
+
+
 def parse_and_check(raw: bytes, key: bytes | None, limits: ExecutorLimits, *, allow_unsigned: bool = False,
                     max_bytes: int = DEFAULT_MAX_BYTES) -> Checked | dict:
     """Raw bytes -> Checked, or a rejection verdict ``{"accepted": False, "id", "reason", "message"}``."""
     envelope = None
     try:
-        if len(raw) > max_bytes:
-            raise Rejected("too_large", f"payload of {len(raw)} bytes; this executor takes at most {max_bytes} bytes")
+        oversized = too_large(len(raw), max_bytes)
+        if oversized:
+            raise oversized
         try:
             envelope = json.loads(raw.decode("utf-8"), parse_constant=_reject_constant)
         except (UnicodeDecodeError, ValueError, RecursionError) as exc:
             raise Rejected("malformed", f"not JSON: {str(exc)[:200]}") from None
         return check_envelope(envelope, key, limits, allow_unsigned=allow_unsigned)
     except Rejected as exc:
-        traj_id = envelope.get("id") if isinstance(envelope, dict) and isinstance(envelope.get("id"), str) else None
-        return {"accepted": False, "id": traj_id, "reason": exc.reason, "message": str(exc),
-                "key_id": envelope.get("key_id") if isinstance(envelope, dict) else None}
+        return rejection(envelope, exc)
 
 
 def _intake_main(conn, key, limits, allow_unsigned, max_bytes) -> None:
@@ -133,10 +146,9 @@ class Intake:
         self._proc, self._conn = proc, parent
 
     def too_large(self, size: int) -> dict | None:
-        if size > self.max_bytes:
-            return {"accepted": False, "id": None, "reason": "too_large",
-                    "message": f"payload of {size} bytes; this executor takes at most {self.max_bytes} bytes"}
-        return None
+        """The rejection verdict for a payload of ``size`` bytes over the cap, else None."""
+        oversized = too_large(size, self.max_bytes)
+        return rejection(None, oversized) if oversized else None
 
     def submit(self, raw: bytes, done: Callable[[Any], None]) -> bool:
         """Queue a payload; False when the intake is full (the caller answers ``busy``)."""

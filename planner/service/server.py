@@ -27,7 +27,7 @@ import uuid
 from dataclasses import dataclass, field
 from typing import Any
 
-from planner.auth import AuthError, ReplayGuard, Verifier
+from planner.auth import AuditThrottle, AuthError, ReplayGuard, Verifier, claimed_key_id
 from planner.errors import PlanningError, RequestError
 from planner.request import PlanRequest
 from planner.security import key_id, make_envelope
@@ -36,7 +36,6 @@ from planner.service.config import ZenohOptions, close_quietly, open_session
 from planner.service.pool import Job, WorkerPool
 
 REPLY_FORMAT = "crp-plan-reply/1"
-SERVICE_FIELDS = ("publish", "time_limit_s", "executor", "auth")
 BYTES_PER_SAMPLE = 700   # a 4-tendon sample in crp-trajectory/1 JSON with its predicted tip: ~ 500-600 bytes
 
 
@@ -91,8 +90,9 @@ class PlanService:
             keys.check_chunk(robot.name)
             self.robots[robot.name] = str(source)
         self.counts: dict[str, int] = {"ok": 0, "invalid_request": 0, "unauthorized": 0, "too_large": 0,
-                                       "infeasible": 0, "timed_out": 0, "delivery_failed": 0, "internal": 0}
+                                       "infeasible": 0, "timed_out": 0, "internal": 0}
         self.replay = ReplayGuard()
+        self._refusal_audit = AuditThrottle(10)
         self._lock = threading.Lock()
         self.pool = WorkerPool(config.workers, max_pending=config.max_pending)
         self.session = None
@@ -173,22 +173,14 @@ class PlanService:
                              lambda result, timing: self._finish(query, robot, result, timing, service, received),
                              received, client=service["client"]))
 
-    _audited = (0.0, 0)
-
     def _audit(self, data: Any, exc: PlanningError) -> None:
         """One line per refused credential on the service log (stderr), at most 10 per second."""
-        now = time.monotonic()
-        start, n = self._audited
-        if now - start > 1.0:
-            if n > 10:
-                self.log(f"audit: {n - 10} more refused requests in the last second not shown")
-            start, n = now, 0
-        self._audited = (start, n + 1)
-        if n < 10:
-            auth = data.get("auth") if isinstance(data, dict) else None
-            who = auth.get("key_id") if isinstance(auth, dict) and isinstance(auth.get("key_id"), str) else "anonymous"
+        logged, held_back = self._refusal_audit.admit()
+        if held_back:
+            self.log(f"audit: {held_back} more refused requests in the last second not shown")
+        if logged:
             self.log(f"audit: refused {'publish ' if isinstance(data, dict) and data.get('publish') else ''}request "
-                     f"from {one_line(who[:16])}: {exc.details.get('reason')}")
+                     f"from {one_line(claimed_key_id(data))}: {exc.details.get('reason')}")
 
     def parse(self, data: Any, robot: str) -> tuple[PlanRequest, dict]:
         """A validated request for ``robot`` and the service fields (publish, executor,
