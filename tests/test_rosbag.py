@@ -16,7 +16,7 @@ from rosbags.typesys import Stores, get_typestore
 from planner.datasets.format import read_dataset
 from planner.datasets.rosbag import convert_bag
 from planner.ros.bag import BagError
-from planner.ros.export import write_dataset_bag, write_log_bag, write_trajectory_bag
+from planner.ros.export import write_dataset_bag, write_trajectory_bag
 from tests.conftest import crp_command
 
 TS = get_typestore(Stores.ROS2_HUMBLE)

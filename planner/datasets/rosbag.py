@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from planner.datasets.format import Dataset, DatasetError, Trial, parse_meta, read_dataset, write_dataset
+from planner.datasets.format import Dataset, DatasetError, parse_meta, read_dataset, write_dataset
 from planner.ros.bag import BagError, BagReader, full_type, header_ns
 
 MAP_FORMAT = "crp-bagmap/1"

@@ -344,18 +344,7 @@ def main(argv: list[str] | None = None) -> int:
     emu = DynamixelEmulator([int(i) for i in args.ids.split(",") if i], lag_steps=args.lag_steps,
                             overload_after=args.overload_after, fault_id=args.fault_id, silent_after=args.silent_after,
                             record=args.record)
-    if args.link:
-        if os.path.lexists(args.link):
-            os.unlink(args.link)
-        os.symlink(emu.path, args.link)
-    print(f"READY {emu.path}", flush=True)
-    try:
-        emu.serve()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        emu.close()
-    return 0
+    return emu.run_foreground(args.link)
 
 
 if __name__ == "__main__":  # pragma: no cover

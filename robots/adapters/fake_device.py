@@ -55,6 +55,22 @@ class PtyDevice:
             except OSError:
                 pass
 
+    def run_foreground(self, link: str | None = None) -> int:
+        """Serve in this thread until interrupted (the ``python -m`` entry points): optionally a
+        symlink ``link`` to the pseudo-terminal, ``READY <path>`` on stdout first."""
+        if link:
+            if os.path.lexists(link):
+                os.unlink(link)
+            os.symlink(self.path, link)
+        print(f"READY {self.path}", flush=True)
+        try:
+            self.serve()
+        except KeyboardInterrupt:
+            pass
+        finally:
+            self.close()
+        return 0
+
 
 class FakeDevice(PtyDevice):
     thread_name = "fake-device"
@@ -149,18 +165,7 @@ def main(argv: list[str] | None = None) -> int:
     dev = FakeDevice(args.n, args.actuation, [n for n in args.names.split(",") if n], initial=initial,
                      lag_steps=args.lag_steps, silent_after=args.silent_after, fault_after=args.fault_after,
                      record=args.record)
-    if args.link:
-        if os.path.lexists(args.link):
-            os.unlink(args.link)
-        os.symlink(dev.path, args.link)
-    print(f"READY {dev.path}", flush=True)
-    try:
-        dev.serve()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        dev.close()
-    return 0
+    return dev.run_foreground(args.link)
 
 
 if __name__ == "__main__":  # pragma: no cover

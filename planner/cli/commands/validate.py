@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 from planner.cli import Output
-from planner.errors import RequestError
 from planner.progress import Progress
 
 
