@@ -120,7 +120,7 @@ def test_csv_writer_leaves_missing_markers_empty():
 
 @pytest.fixture(scope="module")
 def opencr_v4():
-    from planner.validation import shared_path
+    from planner.shared import shared_path
 
     if not shared_path("data", "opencr-ftdcr").is_dir():
         pytest.skip("OpenCR data not found in ../shared/data")

@@ -331,7 +331,7 @@ def test_writer_refuses_an_existing_path(tmp_path, small_plan):
 @pytest.fixture(scope="module")
 def opencr_round_trip(tmp_path_factory):
     from planner.datasets.sources import converted
-    from planner.validation import shared_path
+    from planner.shared import shared_path
 
     if not shared_path("data").is_dir():
         pytest.skip("reference data ../shared/data not found")

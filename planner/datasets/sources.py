@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Callable
 
 from planner.datasets.format import Dataset, DatasetError, read_dataset, write_dataset
+from planner.shared import shared_path
 
 READER_VERSION = "1"
 
@@ -27,8 +28,6 @@ class Source:
 
 
 def _shared() -> Path:
-    from planner.validation import shared_path
-
     return shared_path("data")
 
 

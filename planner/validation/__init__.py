@@ -12,19 +12,11 @@ from __future__ import annotations
 import importlib
 import math
 import pkgutil
-from pathlib import Path
 from types import ModuleType
 from typing import Any
 
 from planner.errors import RequestError
-
-REPO_ROOT = Path(__file__).resolve().parents[2]
-SHARED = REPO_ROOT.parent / "shared"
-
-
-def shared_path(*parts: str) -> Path:
-    """A path under ../shared (the read-only reference material next to the repository)."""
-    return SHARED.joinpath(*parts)
+from planner.shared import shared_path as shared_path  # re-exported: the suites import it from here
 
 
 def _suite_modules() -> dict[str, ModuleType]:

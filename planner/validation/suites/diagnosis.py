@@ -18,7 +18,8 @@ from __future__ import annotations
 import importlib.util
 import tempfile
 
-from planner.validation import REPO_ROOT, case, skipped, suite_result
+from planner.shared import REPO_ROOT
+from planner.validation import case, skipped, suite_result
 
 SUITE = "diagnosis"
 SUMMARY = "sim-to-real diagnosis on generated recordings with a withheld effect (issue 10 targets)"
