@@ -6,7 +6,7 @@ Writes out/example-circle/trajectory.{json,csv,png}.
 
 from pathlib import Path
 
-from planner.cli.commands.plan import write_outputs
+from planner.outputs import write_outputs
 from planner.pipeline import plan
 from planner.request import PlanRequest
 

@@ -34,6 +34,7 @@ from typing import Any
 
 from planner.errors import PlanningError, RequestError
 from planner.fileio import atomic_write_json
+from planner.outputs import summarize, write_outputs
 from planner.request import PlanRequest
 
 
@@ -80,7 +81,6 @@ def _default_name(job: dict, i: int) -> str:
 
 def _run_job(name: str, request: dict, out_dir: str) -> dict:
     """Worker: plan one job and write its files (runs in a spawned process)."""
-    from planner.cli.commands.plan import summarize, write_outputs
     from planner.pipeline import plan
     from robots.errors import DescriptionError, ModelInputError
     from solvers.errors import SolverError

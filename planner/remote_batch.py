@@ -119,7 +119,7 @@ def _ask(client, job: dict, service: str | None, timeout_s: float) -> tuple[bool
 def _write_job(name: str, trajectory: dict, request: dict, out_dir: str) -> dict:
     """Writer process: a reply's trajectory -> OUT/<name>/trajectory.{json,csv,png} (the PNG costs
     ~1 s, more than a small remote plan: the writers run in parallel, off the dispatch loop)."""
-    from planner.cli.commands.plan import summarize, write_outputs
+    from planner.outputs import summarize, write_outputs
     from planner.trajectory import Trajectory
 
     traj = Trajectory.from_dict(trajectory)
@@ -132,7 +132,7 @@ def _write_job(name: str, trajectory: dict, request: dict, out_dir: str) -> dict
 
 def _warm_writer() -> None:
     """Import the plotting stack while the first queries are out (a spawn start costs seconds)."""
-    import planner.cli.commands.plan  # noqa: F401
+    import planner.outputs  # noqa: F401
     import planner.plots  # noqa: F401
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 from planner.cli import Output, parse_floats
 from planner.errors import PlanningError, RequestError
+from planner.outputs import summarize, write_outputs
 from planner.paths import PRESETS, TYPES, preset_duration
 from planner.progress import Progress
 from planner.request import LIMIT_KEYS, PlanRequest
@@ -102,33 +103,6 @@ def build_request(args) -> PlanRequest:
     return PlanRequest.from_dict({"robot": args.robot, "path": path_spec, "model": args.model,
                                   "duration": duration, "rate": args.rate, "waypoints": args.waypoints,
                                   "limits": limits})
-
-
-def write_outputs(traj, out_dir: Path, bag: bool = False) -> dict:
-    from planner.plots import plot_trajectory
-
-    out_dir.mkdir(parents=True, exist_ok=True)
-    files = {"json": str(traj.write_json(out_dir / "trajectory.json")),
-             "csv": str(traj.write_csv(out_dir / "trajectory.csv")),
-             "plot": str(plot_trajectory(traj, out_dir / "trajectory.png"))}
-    if bag:
-        from planner.ros.export import write_trajectory_bag
-
-        files["bag"] = write_trajectory_bag(traj, out_dir / "trajectory_bag", replace=True)["bag"]
-    return files
-
-
-def summarize(traj, files: dict) -> dict:
-    cmd = traj.commanded
-    return {
-        "robot": traj.robot, "model": traj.model, "actuation": traj.actuation,
-        "duration_s": traj.duration, "samples": len(traj.time), "checksum": traj.checksum(),
-        "joint_names": traj.joint_names,
-        "actuator_min": cmd.min(axis=0).tolist(), "actuator_max": cmd.max(axis=0).tolist(),
-        "tracking_error_max_m": traj.meta.get("tracking_error_max_m"),
-        "optimal_duration_s": traj.meta.get("optimal_duration_s"),
-        "timings": traj.meta.get("timings", {}), "files": files,
-    }
 
 
 def run_batch(args) -> Output:
