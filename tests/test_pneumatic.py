@@ -13,7 +13,8 @@ from robots.errors import DescriptionError, ModelInputError
 from robots.models import get_model
 from robots.models.base import TipTarget
 from robots.models.loads import DistributedLoad, Loads, PointLoad
-from robots.models.pneumatic.kernel import Kernel, rotation_log
+from robots.models.pneumatic.kernel import Kernel
+from robots.models.so3 import matrix_to_rotvec
 from robots.models.pneumatic.laws import LAWS, ChamberLaw, LawRangeError, gent_jm, gent_nr_fit, gent_uni_fit, make_law
 from robots.models.pneumatic.loop import LoopModel
 from robots.models.pneumatic.model import PneumaticModel
@@ -240,7 +241,7 @@ def test_base_frame_load_equals_its_body_frame_twin(model):
 def test_large_loads_converge_or_fail_in_one_line(model):
     shape = model.forward([1.5e5, 0.0, 0.0], loads=Loads.tip(model.length, (1.8, 1.8, 0.0)), warm_start=False)
     assert np.all(np.isfinite(shape.positions))
-    assert np.linalg.norm(rotation_log(shape.tip_rotation)) < math.pi
+    assert np.linalg.norm(matrix_to_rotvec(shape.tip_rotation)) < math.pi
 
 
 def test_discretisation_converges(robot):

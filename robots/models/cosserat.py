@@ -19,10 +19,11 @@ import numpy as np
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.cosserat_equations import (RodEquations, RodLayout, Scales, quat_to_rot_np,
                                               rot_to_quat_np)
 from robots.models.loads import Loads
+from robots.models.so3 import rotvec_to_matrix_batch
 from solvers.collocation import CollocationScheme, CondensedSolver, build_mesh, transcribe
 from solvers.errors import SolverError
 from solvers.newton import BufferedFunction, NewtonSolver, SparsePattern
@@ -387,8 +388,8 @@ def _integrate_frames(grid: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.n
     """Positions and frames along ``grid`` for body curvatures ``u`` (midpoint exponential map)."""
     ds = np.diff(grid)
     w = 0.5 * (u[:-1] + u[1:]) * ds[:, None]
-    steps = _expm_so3_batch(w)
-    halves = _expm_so3_batch(0.5 * w)
+    steps = rotvec_to_matrix_batch(w)
+    halves = rotvec_to_matrix_batch(0.5 * w)
     pos = np.zeros((grid.size, 3))
     rot = np.zeros((grid.size, 3, 3))
     rot[0] = np.eye(3)
@@ -396,18 +397,6 @@ def _integrate_frames(grid: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.n
         pos[i + 1] = pos[i] + rot[i] @ (halves[i][:, 2] * ds[i])
         rot[i + 1] = rot[i] @ steps[i]
     return pos, rot
-
-
-def _expm_so3_batch(w: np.ndarray) -> np.ndarray:
-    """Rodrigues' formula for a batch of rotation vectors (N, 3) -> (N, 3, 3)."""
-    th = np.linalg.norm(w, axis=1)
-    K = np.zeros((w.shape[0], 3, 3))
-    K[:, 0, 1], K[:, 0, 2], K[:, 1, 2] = -w[:, 2], w[:, 1], -w[:, 0]
-    K[:, 1, 0], K[:, 2, 0], K[:, 2, 1] = w[:, 2], -w[:, 1], w[:, 0]
-    small = th < 1e-8
-    a = np.where(small, 1.0, np.sin(th) / np.where(small, 1.0, th))
-    b = np.where(small, 0.5, (1 - np.cos(th)) / np.where(small, 1.0, th) ** 2)
-    return np.eye(3)[None] + a[:, None, None] * K + b[:, None, None] * (K @ K)
 
 
 @register_model("cosserat", summary="Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)")
@@ -423,6 +412,8 @@ class CosseratModel(Model):
     name = "cosserat"
     unit = "N"
     kinds = ("tendon-rod",)
+    capabilities = Capabilities(inverse=True, gravity=True, loads=True, tendon_displacements=True)
+    stiffness_parameter = "bending_scale"
 
     def __init__(self, robot, variant: str = "cosserat", actuation: str | None = None, max_step: float | None = None,
                  degree: int = 3, family: str = "legendre", load_stations=(), slack_smoothing: float = 0.01,

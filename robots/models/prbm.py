@@ -38,8 +38,9 @@ from scipy.linalg import lu_factor, lu_solve
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
+from robots.models.so3 import cross
 from solvers.errors import SolverError
 from solvers.small_qp import bounded_least_squares, equality_bounded_qp
 
@@ -68,13 +69,6 @@ def _basis_rotation(axis: int, a):
     if axis == 1:
         return ca.vertcat(ca.horzcat(c, 0, s), ca.horzcat(0, 1, 0), ca.horzcat(-s, 0, c))
     return ca.vertcat(ca.horzcat(c, -s, 0), ca.horzcat(s, c, 0), ca.horzcat(0, 0, 1))
-
-
-def _cross(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Cross product along the last axis with broadcasting (np.cross is slow on small arrays)."""
-    return np.stack([a[..., 1] * b[..., 2] - a[..., 2] * b[..., 1],
-                     a[..., 2] * b[..., 0] - a[..., 0] * b[..., 2],
-                     a[..., 0] * b[..., 1] - a[..., 1] * b[..., 0]], axis=-1)
 
 
 def _suffix_sum(x: np.ndarray) -> np.ndarray:
@@ -205,7 +199,7 @@ class SerialChain:
     def point_jacobian(self, kin: Kinematics, point: int) -> np.ndarray:
         """d p / d q (3, n) of attached point ``point``."""
         mask = self.rev_body <= self.point_body[point]
-        return (_cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T @ self.C.T
+        return (cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T @ self.C.T
 
     def _element_hessian(self, kin: Kinematics, elements, ell, u, T, dTdl) -> tuple[np.ndarray, np.ndarray]:
         """sum_e T_e d^2 l_e / dtheta^2 + dT_e/dl_e g_e g_e^T for elements from a (body A) to b
@@ -234,12 +228,12 @@ class SerialChain:
         H = c1s[self._max_index] * (Z @ Z.T) - np.where(self._upper, Y.T, Y)
         g = np.zeros((ell.size, self.n_rev))
         for f, l, els in st["groups"]:
-            y = _cross(Z[None, f:l], P[ib[els]][:, None, :] - O[None, f:l])   # (e, k, 3): d h_b / d theta_k
+            y = cross(Z[None, f:l], P[ib[els]][:, None, :] - O[None, f:l])   # (e, k, 3): d h_b / d theta_k
             gp = np.einsum("ekx,ex->ek", y, u[els])
             g[els, f:l] = gp
             H[f:l, f:l] += np.einsum("e,ekx,elx->kl", w[els], y, y) + np.einsum("e,ek,el->kl", c[els], gp, gp)
             if f > 0:                                           # proximal x local
-                V = np.einsum("e,ekx->kx", w[els], _cross(d[els][:, None, :], y))
+                V = np.einsum("e,ekx->kx", w[els], cross(d[els][:, None, :], y))
                 Bk = Z[:f] @ V.T
                 H[:f, f:l] += Bk
                 H[f:l, :f] += Bk.T
@@ -266,11 +260,11 @@ class SerialChain:
         Fb = np.zeros((nb, 3))
         np.add.at(Fb, bodies, F)
         Mb = np.array(loads.body_moments, dtype=float, copy=True)
-        np.add.at(Mb, bodies, _cross(P, F))
+        np.add.at(Mb, bodies, cross(P, F))
         Fd, Md = _suffix_sum(Fb), _suffix_sum(Mb)
         cb = self.rev_body
         Fi = Fd[cb]
-        Q = np.einsum("ix,ix->i", Z, Md[cb] - _cross(O, Fi))
+        Q = np.einsum("ix,ix->i", Z, Md[cb] - cross(O, Fi))
         Q = Q if self._identity_map else self._Cs @ Q
         if loads.generalized_forces is not None:
             Q = Q + loads.generalized_forces
@@ -281,8 +275,8 @@ class SerialChain:
             ia, ib = loads.elements
             mb = cb[None, :] <= bodies[ib][:, None]
             ma = cb[None, :] <= bodies[ia][:, None]
-            D = (_cross(Z[None], P[ib][:, None, :] - O[None]) * mb[..., None]
-                 - _cross(Z[None], P[ia][:, None, :] - O[None]) * ma[..., None])
+            D = (cross(Z[None], P[ib][:, None, :] - O[None]) * mb[..., None]
+                 - cross(Z[None], P[ia][:, None, :] - O[None]) * ma[..., None])
             g = np.einsum("enx,ex->en", D, u)        # d length / d theta_rev
         Ab = np.zeros((nb, 3, 3))
         np.add.at(Ab, bodies, P[:, :, None] * F[:, None, :])
@@ -295,7 +289,7 @@ class SerialChain:
         H = trS[self._max_index] * G - np.where(self._upper, U, U.T)
         Me = _suffix_sum(np.asarray(loads.body_moments, dtype=float))[cb]
         if np.any(Me):
-            C = _cross(Me, Z) @ Z.T                            # C[i, k] = (M_i x z_i) . z_k
+            C = cross(Me, Z) @ Z.T                            # C[i, k] = (M_i x z_i) . z_k
             H += np.where(self._lower_strict, C, 0.0)
         if ell is not None and D is None:
             H_el, g = self._element_hessian(kin, loads.elements, ell, u, T, dTdl)
@@ -545,6 +539,8 @@ class PRBModel(WarmChainModel):
     actuation = "tension"
     unit = "N"
     kinds = ("tendon-rod",)
+    capabilities = Capabilities(inverse=True, gravity=True, loads=True, tendon_displacements=True)
+    stiffness_parameter = "bending_scale"
 
     def __init__(self, robot, disks_per_section: int | None = None, pattern: str = "3r",
                  gravity: bool = True, tendons: str = "disks") -> None:

@@ -48,14 +48,11 @@ import numpy as np
 from robots.errors import ModelInputError
 from robots.models.pneumatic.laws import ChamberLaw
 from robots.models.pneumatic.section import SectionConstants
+from robots.models.so3 import cross_sx, matrix_to_rotvec
 
 NEWTON_STEPS = 4       # per section and chamber, from the pressure-only stretch (Hooke needs none)
 OMEGA_TOL = 1e-12      # |g| (rad) at which the tip orientation counts as solved
 OMEGA_MAX_ITER = 30
-
-
-def _cross(a, b):
-    return ca.vertcat(a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
 def _arc_coefficients(t2):
@@ -201,7 +198,7 @@ def build_functions(sc: SectionConstants, law: ChamberLaw, layout: Layout) -> tu
     R = ca.horzcat(Rb[:, 0] * ca_ + Rb[:, 1] * sa, -Rb[:, 0] * sa + Rb[:, 1] * ca_, Rb[:, 2])  # Rb Rz(alpha)
     r = ds * ca.vertcat(B * wy, -B * wx, A) + shear * (Rb[:, 0] * F[0] + Rb[:, 1] * F[1])
     F2 = ca.mtimes(R, F)
-    M2 = ca.mtimes(R, M) + _cross(r, F2)
+    M2 = ca.mtimes(R, M) + cross_sx(r, F2)
     Q2 = ca.mtimes(Q, R.T)
     fb, fl = node_f(z, si)
     RQt = ca.mtimes(ca.reshape(Rt, 3, 3), Q2).T      # base -> node frame
@@ -413,7 +410,7 @@ class Kernel:
         z, om = self.z, self.isl["om"]
         z[om] = 0.0
         self._eval_g()
-        return rotation_log(self.gy[3:12].reshape(3, 3, order="F").T)
+        return matrix_to_rotvec(self.gy[3:12].reshape(3, 3, order="F").T)
 
     def _continuation(self, steps: int = 8) -> bool:
         z, sl = self.z, self.isl
@@ -512,17 +509,3 @@ class Kernel:
             "stretch": y[o["lam"]].reshape(n, m).copy(),
             "law_residual": float(y[o["res"]][0]),
         }
-
-
-def rotation_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector of a rotation matrix (numpy), robust near 0 and pi."""
-    c = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    th = float(np.arccos(c))
-    v = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
-    if th < 1e-8:
-        return 0.5 * v
-    if np.pi - th < 1e-6:
-        w, V = np.linalg.eigh(0.5 * (R + R.T))
-        axis = V[:, int(np.argmax(w))]
-        return th * axis * (1.0 if axis @ v >= 0 else -1.0)
-    return th / (2.0 * np.sin(th)) * v

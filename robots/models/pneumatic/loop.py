@@ -18,19 +18,7 @@ import numpy as np
 from robots.errors import ModelInputError
 from robots.models.pneumatic.laws import ChamberLaw
 from robots.models.pneumatic.section import SectionConstants
-
-
-def _rot(w: np.ndarray) -> np.ndarray:
-    t = math.sqrt(float(w @ w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if t < 1e-10:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(t) / t * K + (1.0 - math.cos(t)) / t**2 * K @ K
-
-
-def _cross(a, b) -> np.ndarray:
-    """3-vector cross product (np.cross is slow for single vectors)."""
-    return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
+from robots.models.so3 import cross, matrix_to_rotvec, rotvec_to_matrix
 
 
 def _hat(s: float, si: float, h: float) -> float:
@@ -75,7 +63,7 @@ class LoopModel:
         p = np.asarray(p, dtype=float)
         xi0 = sc.length / n
         G = E / (2.0 * (1.0 + nu))
-        Rtip = _rot(np.asarray(omega, dtype=float))
+        Rtip = rotvec_to_matrix(omega, small=1e-10)
         m_act = sc.actuation_moment(p)
         kb_inv = np.linalg.inv(E * sc.bending)
         Q = np.eye(3)
@@ -89,11 +77,11 @@ class LoopModel:
             sigma = sc.stress_factor * p + F[2] / sc.area
             lam = self._stretch(sigma, E)
             ds = xi0 * float(sc.weights @ lam)
-            Mt = M + _cross((0.0, 0.0, ds / 2.0), F) + m_act
+            Mt = M + cross((0.0, 0.0, ds / 2.0), F) + m_act
             kxy = kb_inv @ Mt[:2]
             w = np.array([kxy[0] * ds, kxy[1] * ds, 0.0])
             theta = math.hypot(w[0], w[1])
-            Rb = _rot(w)
+            Rb = rotvec_to_matrix(w, small=1e-10)
             if theta < 1e-10:
                 rho = np.array([0.0, 0.0, ds])
             else:
@@ -105,19 +93,18 @@ class LoopModel:
             Tsh[:3, 3] = sc.shear_form_factor * xi0 / (sc.area * G) * np.array([F[0], F[1], 0.0])
             alpha = Mt[2] * xi0 / (G * sc.polar)
             Ttor = np.eye(4)
-            Ttor[:3, :3] = _rot(np.array([0.0, 0.0, alpha]))
+            Ttor[:3, :3] = rotvec_to_matrix(np.array([0.0, 0.0, alpha]), small=1e-10)
             Ti = Tb @ Tsh @ Ttor
             R, r = Ti[:3, :3], Ti[:3, 3]
             F = R @ F
-            M = R @ M + _cross(r, F)
+            M = R @ M + cross(r, F)
             Q = Q @ R.T
             F = F + local[i, :3] + Q.T @ Rtip.T @ base[i, :3]
             M = M + local[i, 3:] + Q.T @ Rtip.T @ base[i, 3:]
             T[i] = Ti
             wrench[i] = np.concatenate((F, M))
             extra[i] = (kxy, alpha / xi0, ds, lam)
-        from robots.models.pneumatic.kernel import rotation_log
-        g = rotation_log(Rtip @ Q)
+        g = matrix_to_rotvec(Rtip @ Q)
         return T, wrench, extra, g, Q, m_act
 
     def forward(self, p, E, nu, PB=(), PL=(), DB=(), tol: float = 1e-13, max_iter: int = 50) -> dict:
@@ -126,9 +113,8 @@ class LoopModel:
         base, local = node_loads(n, sc.length, PB, PL, DB)
         omega = np.zeros(3)
         if np.any(base):
-            from robots.models.pneumatic.kernel import rotation_log
             T, _, _, g, Q, _ = self.sweep(p, E, nu, base, local, omega)
-            omega = rotation_log(Q.T)
+            omega = matrix_to_rotvec(Q.T)
             for _ in range(max_iter):
                 T, wrench, extra, g, Q, m_act = self.sweep(p, E, nu, base, local, omega)
                 gn = float(np.linalg.norm(g))
