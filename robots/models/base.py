@@ -2,13 +2,15 @@
 
 A model is a forward map actuation -> shape for one robot. ``actuation`` says what the numbers
 mean: tendon tensions (N), tendon displacements (m, positive = tendon shortened) or chamber
-pressures (Pa). Planners, calibration and diagnosis only talk to this interface.
+pressures (Pa). Planners, calibration and diagnosis only talk to this interface, and ask a model's class
+what it can do (:class:`Capabilities`, ``stiffness_parameter``, ``calibration_defaults``) instead of
+probing for methods, reading signatures or branching on model names.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar, Sequence
 
 import numpy as np
@@ -121,12 +123,39 @@ class InverseResult:
     stats: dict = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class Capabilities:
+    """What a model implements beyond the forward map, declared by each model class (all False by
+    default) so that callers ask rather than probe: ``inverse`` implements :meth:`Model.inverse`
+    (``crp plan`` needs it); ``gravity`` / ``loads``: :meth:`Model.forward` honours ``gravity=`` /
+    ``loads=`` (without them it refuses a value); ``tendon_displacements`` /
+    ``marker_frames``: the model implements that method."""
+
+    inverse: bool = False
+    gravity: bool = False
+    loads: bool = False
+    tendon_displacements: bool = False
+    marker_frames: bool = False
+
+    def names(self) -> list[str]:
+        """The capabilities that are True, in declaration order."""
+        return [f.name for f in fields(self) if getattr(self, f.name)]
+
+
 class Model(ABC):
-    """Base class: subclasses set ``name`` and ``actuation`` and implement :meth:`forward`."""
+    """Base class: subclasses set ``name``, ``actuation``, ``kinds`` and ``capabilities`` and
+    implement :meth:`forward`."""
 
     name: ClassVar[str]
     actuation: ClassVar[str]  # "tension" | "displacement" | "pressure"
     unit: ClassVar[str] = ""
+    #: robot kinds the model applies to (empty: any)
+    kinds: ClassVar[tuple[str, ...]] = ()
+    capabilities: ClassVar[Capabilities] = Capabilities()
+    #: the name in :meth:`parameters` that scales the bending stiffness (None: the model has none)
+    stiffness_parameter: ClassVar[str | None] = None
+    #: parameters ``crp calibrate`` fits by default (empty: all of :meth:`parameters`)
+    calibration_defaults: ClassVar[tuple[str, ...]] = ()
 
     def __init__(self, robot: Any) -> None:
         self.robot = robot
@@ -165,14 +194,49 @@ class Model(ABC):
 
     # -- maps ------------------------------------------------------------------------------
     @abstractmethod
-    def forward(self, u: Any, **options: Any) -> Shape:
-        """Actuation -> backbone shape."""
+    def forward(self, u: Any, *, params: dict | None = None, loads: Any = None, gravity: Any = None,
+                warm: bool = True) -> Shape:
+        """Actuation -> backbone shape. ``params``: values of :meth:`parameters` to evaluate with;
+        ``loads`` (:class:`robots.models.loads.Loads`, base frame) and ``gravity`` (3-vector, m/s^2;
+        None: the robot's) where the capabilities say so; ``warm``: start from the solution this
+        model kept from its last solve (models that keep none ignore it; the default is each
+        model's, see :meth:`forget_warm_start`). Models add keyword options of their own."""
+
+    def refuse_unsupported(self, loads: Any = None, gravity: Any = None) -> None:
+        """Raise ModelInputError for a ``loads`` (non-empty) or ``gravity`` the model's
+        capabilities say it does not honour: an ignored input would silently give a wrong shape."""
+        if loads is not None and not loads.empty and not self.capabilities.loads:
+            raise ModelInputError(f"model '{self.name}' does not take external loads")
+        if gravity is not None and not self.capabilities.gravity:
+            raise ModelInputError(f"model '{self.name}' does not take a gravity vector")
 
     def tip(self, u: Any, **options: Any) -> np.ndarray:
         return self.forward(u, **options).tip_position
 
     def inverse(self, target: TipTarget, guess: Any = None, **options: Any) -> InverseResult:
-        raise NotImplementedError(f"model '{self.name}' has no inverse")
+        raise NotImplementedError(self._missing("inverse"))
+
+    def tendon_displacements(self, u: Any, **options: Any) -> np.ndarray:
+        """Tendon shortening (m, + = pulled in) at tensions ``u`` (forward options as for
+        :meth:`forward`); models with the ``tendon_displacements`` capability implement it."""
+        raise NotImplementedError(self._missing("tendon_displacements"))
+
+    def marker_frames(self, U: Any, stations: Sequence[float], params: dict | None = None, warm: Any = None,
+                      jacobian: bool = False) -> tuple:
+        """Calibration fast path for all rows of ``U`` at once: (positions (N, S, 3), frames
+        (N, S, 3, 3), d positions, d frames (per packed parameter, or None), state to pass back as
+        ``warm``); models with the ``marker_frames`` capability implement it."""
+        raise NotImplementedError(self._missing("marker_frames"))
+
+    def calibrated_description(self, params: dict[str, Any]) -> tuple[dict, dict]:
+        """Fitted ``params`` folded into a robot description table: (table, the parameters the
+        schema has no place for). Default: the robot's own table and all the parameters."""
+        import copy
+
+        return copy.deepcopy(self.robot.to_dict()), dict(params)
+
+    def _missing(self, capability: str) -> str:
+        return f"model '{self.name}' does not have the '{capability}' capability"
 
     def parameters(self) -> dict[str, ParamSpec]:
         """Parameters that :meth:`forward` accepts through ``params=`` (name -> spec); calibration

@@ -23,7 +23,7 @@ import numpy as np
 from scipy.optimize import brentq, least_squares, minimize_scalar
 
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, Model, Shape, TipTarget
 
 
 @dataclass(frozen=True)
@@ -175,6 +175,7 @@ class ConstantCurvatureModel(Model):
     actuation = "displacement"
     unit = "m"
     kinds = ("tendon-rod",)
+    capabilities = Capabilities(inverse=True)
 
     def __init__(self, robot, extensible: bool = False, points_per_section: int = 20) -> None:
         super().__init__(robot)

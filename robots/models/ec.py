@@ -25,7 +25,7 @@ import numpy as np
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, Model, Shape, TipTarget
 from robots.models.constant_curvature import Arc, ConstantCurvatureModel
 
 MODES = ("constant-compression", "max-workspace")
@@ -74,6 +74,7 @@ class ECModel(Model):
     actuation = "displacement"
     unit = "m"
     kinds = ("tendon-rod",)
+    capabilities = Capabilities(inverse=True)
 
     def __init__(self, robot, alpha: float = 1.0, theta_max=math.pi / 2, delta_l_meas=None,
                  mode: str = "constant-compression", points_per_section: int = 20) -> None:

@@ -55,7 +55,7 @@ import numpy as np
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import Model, ParamSpec, Shape
+from robots.models.base import Capabilities, Model, ParamSpec, Shape
 from robots.models.constant_curvature import Arc, backbone_from_arcs
 
 DEFAULT_TENDON_STIFFNESS = 5000.0  # N/m, used when the description gives none (assumed)
@@ -141,6 +141,8 @@ class PccStaticsModel(Model):
     actuation = "displacement"
     unit = "m"
     kinds = ("tendon-rod",)
+    capabilities = Capabilities(marker_frames=True)
+    stiffness_parameter = "bending_stiffness_scale"
     #: parameters a calibration fits by default (``pretension`` duplicates the zero offsets in this
     #: inextensible model and ``routing_radius_scale`` is usually known from the drawings)
     calibration_defaults = ("bending_stiffness_scale", "tendon_stiffness", "tendon_angle_offset", "zero_offset",

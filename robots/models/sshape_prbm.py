@@ -31,7 +31,7 @@ from scipy.optimize import brentq
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, ParamSpec, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, damped_newton, tension_inverse
 from solvers.errors import SolverError
@@ -85,6 +85,7 @@ class SShapePRBModel(WarmChainModel):
     actuation = "tension"
     unit = "N"
     kinds = ("sshape-prbm",)
+    capabilities = Capabilities(inverse=True, loads=True)
 
     def __init__(self, robot, K: float | None = None) -> None:
         super().__init__(robot)

@@ -29,7 +29,7 @@ import numpy as np
 from robots.description.subsegment import spring_axial_stiffness, spring_bending_stiffness
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, ParamSpec, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, _stable, damped_newton, tension_inverse
 from solvers.errors import SolverError
@@ -85,6 +85,7 @@ class SubsegmentModel(WarmChainModel):
     actuation = "tension"
     unit = "N"
     kinds = ("subsegment",)
+    capabilities = Capabilities(inverse=True, gravity=True, loads=True)
 
     def __init__(self, robot, mu: float | None = None, sliding: str = "pull", gravity: bool = True,
                  springs: dict | None = None) -> None:

@@ -21,7 +21,7 @@ from scipy.optimize import least_squares
 
 from robots.errors import ModelInputError
 from robots.models import register_model
-from robots.models.base import InverseResult, Model, ParamSpec, Shape, TipTarget
+from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.pneumatic.kernel import Kernel
 from robots.models.pneumatic.laws import LAWS, ChamberLaw, LawRangeError, make_law
@@ -63,6 +63,8 @@ class PneumaticModel(Model):
     actuation = "pressure"
     unit = "Pa"
     kinds = ("pneumatic",)
+    capabilities = Capabilities(inverse=True, loads=True)
+    stiffness_parameter = "youngs_modulus"
 
     def __init__(self, robot: Any, law: str | None = None, sections: int | None = None, gravity: bool = False,
                  compile: bool = True, gent_lambda_m: float | None = None, braid_angle: float | None = None) -> None:
