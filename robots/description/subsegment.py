@@ -100,6 +100,9 @@ class SubsegmentRobot(RobotBase):
         """t<section><k>, numbered from 1 as in seed 004 (t12 = section 1, tendon 2)."""
         return [f"t{j + 1}{k + 1}" for j, sec in enumerate(self.sections) for k in range(len(sec["tendon_angles"]))]
 
+    def actuator_names(self) -> list[str] | None:
+        return self.tendon_names()
+
     def joint_bending_stiffness(self, j: int, i: int) -> float:
         """Small-angle bending stiffness (N m/rad) of subsegment i of section j: the springs'
         lateral bending plus their axial stiffness on the spring circle, sum k (r cos psi)^2."""

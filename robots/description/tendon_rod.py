@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -197,9 +198,40 @@ class TendonRobot(RobotBase):
     effects: dict = field(default_factory=dict)
     drive: dict = field(default_factory=dict)   # [drive], defaults filled (empty-valued when absent)
 
+    kinematic_model: ClassVar[str | None] = "cc"
+
     @property
     def length(self) -> float:
         return self.backbone.length
+
+    @property
+    def stations(self) -> tuple[float, ...]:
+        return tuple(sorted({float(t.end) for t in self.tendons} | {float(self.length)}))
+
+    @property
+    def has_mass(self) -> bool:
+        return self.backbone.mass_per_length > 0 or any(d.mass > 0 for d in self.disks)
+
+    @property
+    def drives_tendons(self) -> bool:
+        return bool(self.tendons)
+
+    def actuator_names(self) -> list[str] | None:
+        return self.tendon_names()
+
+    def summary(self) -> dict[str, Any]:
+        out = super().summary()
+        out.update(tendons=self.n_tendons, sections=self.n_sections, actuation=self.actuation)
+        return out
+
+    def derived(self) -> dict[str, Any]:
+        bb = self.backbone
+        return {
+            "section_ends_m": list(self.section_ends),
+            "bending_stiffness_Nm2": bb.bending_stiffness, "torsional_stiffness_Nm2": bb.torsional_stiffness,
+            "axial_stiffness_N": bb.axial_stiffness, "shear_stiffness_N": bb.shear_stiffness,
+            "mass_per_length_kg_m": bb.mass_per_length,
+        }
 
     @property
     def n_tendons(self) -> int:
