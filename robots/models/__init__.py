@@ -1,65 +1,47 @@
 """Mechanics models, one per module, found by name.
 
-``get_model("cc", robot)`` builds the constant-curvature model for a robot. Each model module
-registers itself with :func:`register_model`; the registry imports them lazily so that a model
-with heavy set-up (CasADi functions) costs nothing until it is asked for.
+``get_model("cc", robot)`` builds the constant-curvature model for a robot. A model is a
+:class:`~robots.models.base.Model` subclass in a module of this folder that sets ``name`` and
+``summary`` in its class body (:mod:`robots.plugins`). Listing them reads those two literals from
+the source: importing every model module costs about 2 s (SciPy, CasADi) against a few ms for
+reading them, so a model module is imported only when :func:`get_model` asks for it.
 """
 
 from __future__ import annotations
 
 import importlib
-from typing import Any, Callable
+from functools import cache
+from typing import Any
 
 from robots.errors import ModelInputError
-
-# model name -> (module, one-line summary). Modules register their class on import.
-_MODULES: dict[str, tuple[str, str]] = {
-    "cc": ("robots.models.constant_curvature", "constant-curvature kinematics (Webster & Jones)"),
-    "ec": ("robots.models.ec", "elasticity-compensation model for compressible backbones (seed 000)"),
-    "pneumatic": ("robots.models.pneumatic", "pneumatic soft segment: chamber laws + discrete VC backbone with loads (seed 003)"),
-    "pcc-statics": ("robots.models.pcc_statics", "piecewise-constant-curvature statics, displacement actuation "
-                                                 "with tendon compliance, slack and gravity"),
-    "cosserat": ("robots.models.cosserat", "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"),
-    "prbm": ("robots.models.prbm", "n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)"),
-    "sshape-prbm": ("robots.models.sshape_prbm", "S-shaped printed backbone PRB model with identified pivot stiffness (seed 002)"),
-    "subsegment": ("robots.models.subsegment", "TDQCR subsegment statics: universal joints, coil springs, gravity, capstan friction (seed 004)"),
-}
-_CLASSES: dict[str, Callable[..., Any]] = {}
+from robots.plugins import read_classes
 
 
-def register_model(name: str, module: str | None = None, summary: str = "") -> Callable:
-    """Class decorator: make a model available under ``name``."""
-
-    def wrap(cls: Callable) -> Callable:
-        _CLASSES[name] = cls
-        if name not in _MODULES:
-            _MODULES[name] = (module or cls.__module__, summary or (cls.__doc__ or "").strip().split("\n")[0])
-        return cls
-
-    return wrap
-
-
-def declare_model(name: str, module: str, summary: str) -> None:
-    """Tell the registry where a model lives without importing it (for lazy loading)."""
-    _MODULES[name] = (module, summary)
+@cache
+def _declared() -> dict[str, tuple[str, str, dict[str, str]]]:
+    return read_classes("robots.models", ("name", "summary"))
 
 
 def model_names() -> list[str]:
-    return sorted(_MODULES)
+    return sorted(_declared())
 
 
 def model_summary(name: str) -> str:
-    return _MODULES[name][1]
+    return _declared()[name][2]["summary"]
+
+
+def model_class(name: str) -> type:
+    """The class of model ``name``, its module imported now (clear error when unknown)."""
+    if name not in _declared():
+        raise ModelInputError(f"unknown model '{name}'; available models: {', '.join(model_names())}")
+    module, cls, _ = _declared()[name]
+    return getattr(importlib.import_module(module), cls)
 
 
 def get_model(name: str, robot: Any, **options: Any) -> Any:
     """Build model ``name`` for ``robot``; clear error when the name is unknown or the model does
     not apply to this kind of robot."""
-    if name not in _MODULES:
-        raise ModelInputError(f"unknown model '{name}'; available models: {', '.join(model_names())}")
-    if name not in _CLASSES:
-        importlib.import_module(_MODULES[name][0])
-    cls = _CLASSES[name]
+    cls = model_class(name)
     kinds = getattr(cls, "kinds", None)
     if kinds and robot.kind not in kinds:
         raise ModelInputError(

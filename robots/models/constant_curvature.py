@@ -22,7 +22,6 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.optimize import brentq, least_squares, minimize_scalar
 
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, Model, Shape, TipTarget
 
 
@@ -164,7 +163,6 @@ class TendonGeometry:
         return [Arc(bend[2 * k], bend[2 * k + 1], self.lengths[k] - short[k]) for k in range(len(self.lengths))]
 
 
-@register_model("cc", summary="constant-curvature kinematics (Webster & Jones)")
 class ConstantCurvatureModel(Model):
     """Constant-curvature kinematics: each section a circular arc, tendons pure geometry.
 
@@ -172,6 +170,7 @@ class ConstantCurvatureModel(Model):
     that section (the compressible-backbone variant the EC model builds on)."""
 
     name = "cc"
+    summary = "constant-curvature kinematics (Webster & Jones)"
     actuation = "displacement"
     unit = "m"
     kinds = ("tendon-rod",)

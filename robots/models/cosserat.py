@@ -18,7 +18,6 @@ import casadi as ca
 import numpy as np
 
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.cosserat_equations import (RodEquations, RodLayout, Scales, quat_to_rot_np,
                                               rot_to_quat_np)
@@ -399,7 +398,6 @@ def _integrate_frames(grid: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.n
     return pos, rot
 
 
-@register_model("cosserat", summary="Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)")
 class CosseratModel(Model):
     """Tendon-driven Cosserat rod.
 
@@ -410,6 +408,7 @@ class CosseratModel(Model):
     Legendre or Radau scheme. Defaults keep the tip error below 1e-3 mm on seed001-tdcr."""
 
     name = "cosserat"
+    summary = "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"
     unit = "N"
     kinds = ("tendon-rod",)
     capabilities = Capabilities(inverse=True, gravity=True, loads=True, tendon_displacements=True)

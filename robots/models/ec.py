@@ -24,7 +24,6 @@ import math
 import numpy as np
 
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, Model, Shape, TipTarget
 from robots.models.constant_curvature import Arc, ConstantCurvatureModel
 
@@ -60,7 +59,6 @@ def straight_preload_fraction(n_tendons: int, alpha: float = 1.0) -> float:
     return 2.0 * alpha / n_tendons
 
 
-@register_model("ec", summary="elasticity-compensation model for compressible backbones (seed 000)")
 class ECModel(Model):
     """EC position control on top of CC geometry.
 
@@ -71,6 +69,7 @@ class ECModel(Model):
     map reads the common-mode retraction as backbone compression (extensible CC)."""
 
     name = "ec"
+    summary = "elasticity-compensation model for compressible backbones (seed 000)"
     actuation = "displacement"
     unit = "m"
     kinds = ("tendon-rod",)

@@ -54,7 +54,6 @@ import casadi as ca
 import numpy as np
 
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, Model, ParamSpec, Shape
 from robots.models.constant_curvature import Arc, backbone_from_arcs
 
@@ -132,12 +131,11 @@ class BatchResult:
     d_rotations: np.ndarray | None = None  # (N, S, 3, 3, P)
 
 
-@register_model("pcc-statics", summary="piecewise-constant-curvature statics, displacement actuation with "
-                                       "tendon compliance, slack and gravity")
 class PccStaticsModel(Model):
     """Piecewise-constant-curvature statics with displacement actuation (see the module doc)."""
 
     name = "pcc-statics"
+    summary = "piecewise-constant-curvature statics, displacement actuation with tendon compliance, slack and gravity"
     actuation = "displacement"
     unit = "m"
     kinds = ("tendon-rod",)

@@ -37,7 +37,6 @@ import scipy.sparse as sp
 from scipy.linalg import lu_factor, lu_solve
 
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.so3 import cross
@@ -524,7 +523,6 @@ class WarmChainModel(Model):
         self._last_q, self._last_lu = out.q.copy(), out.lu
 
 
-@register_model("prbm", summary="n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)")
 class PRBModel(WarmChainModel):
     """n-link pseudo-rigid-body model of a tendon-driven rod, tension actuation.
 
@@ -536,6 +534,7 @@ class PRBModel(WarmChainModel):
     ``gravity=False`` ignores the description's gravity."""
 
     name = "prbm"
+    summary = "n-link pseudo-rigid-body TDCR (Rao et al. 2021, 3R PRB per subsegment)"
     actuation = "tension"
     unit = "N"
     kinds = ("tendon-rod",)

@@ -30,7 +30,6 @@ import numpy as np
 from scipy.optimize import brentq
 
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, damped_newton, tension_inverse
@@ -74,7 +73,6 @@ def bending_angles(R: float, a: float, b: float, pivots: int, force: float, K: f
     return theta
 
 
-@register_model("sshape-prbm", summary="S-shaped printed backbone PRB model with identified pivot stiffness (seed 002)")
 class SShapePRBModel(WarmChainModel):
     """PRB model of seed 002: N pivots with torsional springs K, two opposite tendons, planar.
 
@@ -82,6 +80,7 @@ class SShapePRBModel(WarmChainModel):
     K}`` evaluates with a fitted value without rebuilding (Algorithm 1 relies on this)."""
 
     name = "sshape-prbm"
+    summary = "S-shaped printed backbone PRB model with identified pivot stiffness (seed 002)"
     actuation = "tension"
     unit = "N"
     kinds = ("sshape-prbm",)

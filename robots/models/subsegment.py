@@ -28,7 +28,6 @@ import numpy as np
 
 from robots.description.subsegment import spring_axial_stiffness, spring_bending_stiffness
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, _stable, damped_newton, tension_inverse
@@ -72,7 +71,6 @@ def universal_joint_angles(theta: float, phi: float) -> tuple[float, float]:
     return float(x[0]), float(x[1])
 
 
-@register_model("subsegment", summary="TDQCR subsegment statics: universal joints, coil springs, gravity, capstan friction (seed 004)")
 class SubsegmentModel(WarmChainModel):
     """Forward statics of a seed-004 robot: tendon tensions -> universal-joint angles and disk poses.
 
@@ -82,6 +80,7 @@ class SubsegmentModel(WarmChainModel):
     variants of seed 004's Fig. 13."""
 
     name = "subsegment"
+    summary = "TDQCR subsegment statics: universal joints, coil springs, gravity, capstan friction (seed 004)"
     actuation = "tension"
     unit = "N"
     kinds = ("subsegment",)

@@ -20,7 +20,6 @@ import numpy as np
 from scipy.optimize import least_squares
 
 from robots.errors import ModelInputError
-from robots.models import register_model
 from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
 from robots.models.pneumatic.kernel import Kernel
@@ -50,7 +49,6 @@ def _kernel(sc: SectionConstants, law: ChamberLaw, n: int, kb: int, kl: int, kd:
 LocalLoad = tuple  # (s, (fx, fy, fz), (mx, my, mz)) in the node frame at s
 
 
-@register_model("pneumatic", summary="pneumatic soft segment: chamber laws + discrete VC backbone with loads (seed 003)")
 class PneumaticModel(Model):
     """Seed 003's STIFF-FLOP model: Hooke / Neo-Hookean / Gent chambers driving a discrete
     variable-curvature backbone with bending, torsion, shear and extension.
@@ -60,6 +58,7 @@ class PneumaticModel(Model):
     body's mass), ``compile`` (default True: C kernel when a compiler is found)."""
 
     name = "pneumatic"
+    summary = "pneumatic soft segment: chamber laws + discrete VC backbone with loads (seed 003)"
     actuation = "pressure"
     unit = "Pa"
     kinds = ("pneumatic",)
