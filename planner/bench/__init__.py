@@ -8,9 +8,7 @@ A benchmark is a module in :mod:`planner.bench.benches` defining ``BENCH``, ``SU
 
 from __future__ import annotations
 
-import importlib
 import os
-import pkgutil
 import platform
 import time
 from types import ModuleType
@@ -19,17 +17,11 @@ from typing import Callable
 import numpy as np
 
 from planner.errors import RequestError
+from robots.plugins import constant, discover
 
 
 def _bench_modules() -> dict[str, ModuleType]:
-    import planner.bench.benches as benches
-
-    found = {}
-    for info in pkgutil.iter_modules(benches.__path__):
-        module = importlib.import_module(f"planner.bench.benches.{info.name}")
-        if hasattr(module, "BENCH"):
-            found[module.BENCH] = module
-    return found
+    return discover("planner.bench.benches", constant("BENCH"))
 
 
 def bench_names() -> dict[str, str]:

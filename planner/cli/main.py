@@ -5,15 +5,15 @@ on stderr with a non-zero exit code (``--debug`` shows the traceback)."""
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
-import pkgutil
 import sys
 import traceback
+from types import ModuleType
 
 from planner.cli import Output
 from planner.errors import PlanningError
 from robots.errors import DescriptionError, ModelInputError
+from robots.plugins import constant, discover
 from solvers.errors import SolverError
 
 USER_ERRORS = (PlanningError, DescriptionError, ModelInputError, SolverError, FileNotFoundError)
@@ -26,16 +26,19 @@ def _common_parser() -> argparse.ArgumentParser:
     return common
 
 
-def build_parser() -> argparse.ArgumentParser:
-    import planner.cli.commands as commands
+def command_modules() -> dict[str, ModuleType]:
+    """The modules of :mod:`planner.cli.commands` that declare ``register(subparsers, common)``,
+    by module name (the subcommand each adds)."""
+    return discover("planner.cli.commands", constant("register", key=lambda module, _: module.__name__.rpartition(".")[2]))
 
+
+def build_parser() -> argparse.ArgumentParser:
     common = _common_parser()
     parser = argparse.ArgumentParser(
         prog="crp", parents=[common],
         description="Continuum-robot planning: plan, serve, execute, diagnose, simulate.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
-    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
-        module = importlib.import_module(f"planner.cli.commands.{info.name}")
+    for module in command_modules().values():
         module.register(sub, common)
     return parser
 

@@ -9,25 +9,17 @@ Suites are discovered, so adding one is adding a file.
 
 from __future__ import annotations
 
-import importlib
 import math
-import pkgutil
 from types import ModuleType
 from typing import Any
 
 from planner.errors import RequestError
 from planner.shared import shared_path as shared_path  # re-exported: the suites import it from here
+from robots.plugins import constant, discover
 
 
 def _suite_modules() -> dict[str, ModuleType]:
-    import planner.validation.suites as suites
-
-    found = {}
-    for info in pkgutil.iter_modules(suites.__path__):
-        module = importlib.import_module(f"planner.validation.suites.{info.name}")
-        if hasattr(module, "SUITE"):
-            found[module.SUITE] = module
-    return found
+    return discover("planner.validation.suites", constant("SUITE"))
 
 
 def suite_names() -> dict[str, str]:
