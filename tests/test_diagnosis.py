@@ -1,25 +1,22 @@
-"""Sim-to-real diagnosis on small synthetic recordings whose effect is withheld (the generator in
-tests/diagnosis_generator.py is a discrete-disk robot with its own effect formulations), and the
-``crp diagnose`` command. The full statistics run is in test_diagnosis_stats.py (slow)."""
+"""Sim-to-real diagnosis on small synthetic recordings whose effect is withheld (the generator,
+planner/validation/diagnosis_generator.py, is a discrete-disk robot with its own effect
+formulations), and the ``crp diagnose`` command. The full statistics run is in test_diagnosis_stats.py (slow)."""
 
 from __future__ import annotations
 
 import json
 import math
 import subprocess
-import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import crp_command
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import diagnosis_generator as G  # noqa: E402
-from conftest import crp_command  # noqa: E402
-from planner.datasets import read_dataset  # noqa: E402
-from planner.datasets.format import DatasetError  # noqa: E402
-from planner.diagnosis import diagnose, write_report  # noqa: E402
-from planner.errors import RequestError  # noqa: E402
+from planner.datasets import read_dataset
+from planner.datasets.format import DatasetError
+from planner.diagnosis import diagnose, write_report
+from planner.errors import RequestError
+from planner.validation import diagnosis_generator as G
 
 KEYS = {"format", "baseline", "localization", "effects", "verdict", "residual_rmse_m"}
 LOC_KEYS = {"by_marker", "by_direction", "by_mount", "over_time", "rigid_share"}

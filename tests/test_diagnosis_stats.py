@@ -3,13 +3,9 @@ shared cores). Same numbers as `crp validate diagnosis --json`."""
 
 from __future__ import annotations
 
-import sys
-from pathlib import Path
-
 import pytest
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import diagnosis_generator as G  # noqa: E402
+from planner.validation import diagnosis_generator as G
 
 
 @pytest.mark.slow

@@ -10,26 +10,15 @@ import time
 from pathlib import Path
 
 from planner.bench import bench_result, figure, ratio
+from planner.validation import diagnosis_generator as gen
 
 BENCH = "diagnose"
 SUMMARY = "full diagnosis of a 1000-sample recording (target <= 120 s) vs a finite-difference-Jacobian fit"
 TARGET_S = 120.0
 
 
-def _generator():
-    from planner.errors import RequestError
-    from planner.validation.suites.diagnosis import generator
-
-    gen = generator()
-    if gen is None:
-        raise RequestError("crp bench diagnose generates its recording with tests/diagnosis_generator.py; "
-                           "run it from a source checkout")
-    return gen
-
-
 def recording(root: Path, samples: int = 1000):
     """A generated recording of about ``samples`` samples (rich protocol, two hidden effects)."""
-    gen = _generator()
     steps = 6
     while True:
         case = gen.Case("bench", ("backlash", "gravity"), seed=4242, steps=steps)
@@ -47,8 +36,8 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     from planner.diagnosis import diagnose
     from planner.diagnosis.context import prepare
     from planner.diagnosis.fit import Fitter
-    from planner.diagnosis.kernels import make_kernel
     from planner.diagnosis.split import split_rows, split_trials
+    from planner.fitting.kernels import make_kernel
     from robots.description import load_robot
     from solvers.identification import fit
 

@@ -1,50 +1,31 @@
 """``crp validate diagnosis``: the sim-to-real diagnosis on recordings whose effect is withheld.
 
-Independent reference: recordings from a generator whose effects are formulated differently from
-the effect library the diagnosis searches (never the library's own forward model).
+Independent reference: none fully independent. The recordings come from a generator whose effects
+are formulated differently from the effect library the diagnosis searches (never the library's own
+forward model), but it was written beside that library (see
+:mod:`planner.validation.diagnosis_generator`): this checks the search, not the physics.
 
-The recordings come from the generator of the test suite (``tests/diagnosis_generator.py``): a
-discrete-disk robot whose effects are formulated differently from the effect library (friction as a
-stick band at every disk, a soft-mesh backlash, a two-term Prony creep, link-wise compression, ...),
-with marker noise, tracker registration, stiffness errors and a rich protocol, plus no-effect,
-paired, out-of-library and poor-protocol cases. Targets (issue 10): the right effect named in >= 90 %
-of single-effect cases, the exact pair in >= 75 %, no effect claimed on no-effect cases, no confident
-wrong name on the out-of-library case, after-error within 1.5 x the noise floor where the right
-effect was found, and a poor protocol reported as poor coverage. ``--quick``: one case of each kind.
+The generator is a discrete-disk robot (friction as a stick band at every disk, a soft-mesh
+backlash, a two-term Prony creep, link-wise compression, ...) with marker noise, tracker
+registration, stiffness errors and a rich protocol, plus no-effect, paired, out-of-library and
+poor-protocol cases. Targets (issue 10): the right effect named in >= 90 % of single-effect cases,
+the exact pair in >= 75 %, no effect claimed on no-effect cases, no confident wrong name on the
+out-of-library case, after-error within 1.5 x the noise floor where the right effect was found,
+and a poor protocol reported as poor coverage. ``--quick``: one case of each kind.
 """
 
 from __future__ import annotations
 
-import importlib.util
 import tempfile
 
-from planner.shared import REPO_ROOT
-from planner.validation import case, skipped, suite_result
+from planner.validation import case, suite_result
+from planner.validation import diagnosis_generator as gen
 
 SUITE = "diagnosis"
 SUMMARY = "sim-to-real diagnosis on generated recordings with a withheld effect (issue 10 targets)"
 
 
-def generator():
-    """The test suite's recording generator (None outside a source checkout)."""
-    import sys
-
-    if "diagnosis_generator" in sys.modules:
-        return sys.modules["diagnosis_generator"]
-    path = REPO_ROOT / "tests" / "diagnosis_generator.py"
-    if not path.is_file():
-        return None
-    spec = importlib.util.spec_from_file_location("diagnosis_generator", path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules["diagnosis_generator"] = module       # dataclasses look their module up here
-    spec.loader.exec_module(module)
-    return module
-
-
 def run(progress_factory=None, quick: bool = False) -> dict:
-    gen = generator()
-    if gen is None:
-        return skipped(SUITE, "tests/diagnosis_generator.py not found (run from a source checkout)")
     n = len(gen.case_set(quick))
     bar = progress_factory(n, "diagnosis cases") if progress_factory else None
     with tempfile.TemporaryDirectory(prefix="crp-diagnosis-") as tmp:

@@ -26,6 +26,12 @@ Every case also has marker noise, an unknown registration of the tracker, a wron
 stiffness (and tendon stiffness) in the description, and a marker-offset error.
 The protocol: ramps up and down of every tendon, pairs, all-three pulls, circles, holds, two
 mounts and replicates (``rich``), or loading-only ramps on one mount (``poor``).
+
+This generator was written beside the effect library, by the same authors and to test it: its
+formulations differ on purpose, but it is not an independent reference of the physics (no
+measured robot stands behind it). It checks that the diagnosis names a withheld effect, not that
+the effect library describes real hardware. Used by ``crp validate diagnosis``,
+``crp bench diagnose`` and the tests.
 """
 
 from __future__ import annotations
@@ -392,7 +398,6 @@ def simulate(case: Case, out: str | Path) -> Path:
     robot = DiskRobot(truth)
     plans = protocol(case.protocol, case.steps)
     dt = 0.5
-    rows = []
     t_clock = 0.0
     Q_cmd, Q_eff, G, T_, trial_of, mount_of, idx = [], [], [], [], [], [], []
     for k, plan in enumerate(plans):
