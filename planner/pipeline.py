@@ -140,7 +140,7 @@ def displacement_map(model, robot):
     """For a tension model, the commanded tendon displacement of a tension vector: geometric
     shortening of the solved shape plus the tendon's own stretch (tension - pretension) / stiffness
     when the description gives a stiffness. None for models without tendon geometry."""
-    if model.actuation != "tension" or not hasattr(model, "tendon_displacements"):
+    if model.actuation != "tension" or not model.capabilities.tendon_displacements:
         return None
     stiffness = np.array([t.stiffness if t.stiffness else np.inf for t in robot.tendons])
     pre = robot.effects.get("pretension", 0.0)

@@ -580,19 +580,18 @@ def check_against_robot(ds: Dataset, robot, model=None) -> list[str]:
         if model.actuation != ds.meta.actuation:
             raise DatasetError(f"dataset actuation is {ds.meta.actuation!r} but model '{model.name}' takes "
                                f"{model.actuation!r}")
-    elif hasattr(robot, "tendon_names"):
-        names = robot.tendon_names()
+    else:
+        names = robot.actuator_names()
     if names is not None and len(names) != n:
         raise DatasetError(f"dataset has {n} actuation columns but robot '{robot.name}' has {len(names)} actuators "
                            f"({', '.join(names)})")
     if names is not None and ds.meta.actuators and list(ds.meta.actuators) != list(names):
         warnings.append(f"dataset actuator names {list(ds.meta.actuators)} differ from the robot's {names}")
-    length = getattr(robot, "length", None)
-    if length is not None:
-        for m in ds.meta.markers:
-            if m.s > length + 1e-9:
-                raise DatasetError(f"marker '{m.name}' at s = {m.s} m lies beyond the robot's length {length} m "
-                                   "(put a marker on a stalk at s = L with an offset)")
+    length = robot.length
+    for m in ds.meta.markers:
+        if m.s > length + 1e-9:
+            raise DatasetError(f"marker '{m.name}' at s = {m.s} m lies beyond the robot's length {length} m "
+                               "(put a marker on a stalk at s = L with an offset)")
     if model is not None:
         lo, hi = model.actuator_bounds()
         over = (ds.act < lo - 1e-12) | (ds.act > hi + 1e-12)

@@ -55,7 +55,7 @@ class ExecutorLimits:
     @classmethod
     def from_robot(cls, robot: Any, actuation: str, **overrides: Any) -> "ExecutorLimits":
         """Limits of ``robot`` (a loaded description) for motors commanding ``actuation``."""
-        if not getattr(robot, "tendons", None):
+        if not robot.drives_tendons:
             raise RequestError(f"executor: robot '{robot.name}' (kind {robot.kind}) has no tendons; "
                                "the executor drives tendon robots")
         names = [t.name for t in robot.tendons]

@@ -14,7 +14,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from robots.description import register_kind
+from robots.description import KindSpec
 from robots.description.common import COMMON_KEYS, RobotBase
 from robots.schema import Context, Field, Table, TableList, require
 
@@ -86,10 +86,6 @@ class SubsegmentRobot(RobotBase):
     def length(self) -> float:
         return sum(s["subsegments"] * s["subsegment_length"] for s in self.sections)
 
-    @property
-    def n_subsegments(self) -> int:
-        return sum(s["subsegments"] for s in self.sections)
-
     def section_springs(self, j: int) -> list[dict]:
         """The spring block of every subsegment of section j (one block repeated when all alike)."""
         sec = self.sections[j]
@@ -139,4 +135,4 @@ def _build(data: dict, ctx: Context) -> SubsegmentRobot:
                            masses=data["masses"], friction_coefficient=data["friction_coefficient"])
 
 
-register_kind("subsegment", SCHEMA, _build, "rigid subsegments on universal joints with coil-spring backbones")
+KIND = KindSpec("subsegment", SCHEMA, _build, "rigid subsegments on universal joints with coil-spring backbones")

@@ -12,7 +12,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from robots.description import register_kind
+from robots.description import KindSpec
 from robots.description.common import COMMON_KEYS, RobotBase
 from robots.schema import Context, Field, Table, TableList, require
 
@@ -94,8 +94,6 @@ ACTUATION = {
 }
 
 EFFECTS = {
-    "friction_coefficient": Field(float, required=False, unit="1", check="nonnegative",
-                                  doc="tendon routing friction (capstan mu)"),
     "tendon_stiffness": Field(float, required=False, unit="N/m", check="positive",
                               doc="default tendon stiffness when tendons give none"),
     "pretension": Field(float, required=False, unit="N", check="nonnegative"),
@@ -317,5 +315,5 @@ def _build(data: dict, ctx: Context) -> TendonRobot:
     )
 
 
-register_kind("tendon-rod", SCHEMA, _build,
-              "elastic backbone with routed tendons (or a passive rod when no tendons)")
+KIND = KindSpec("tendon-rod", SCHEMA, _build,
+                "elastic backbone with routed tendons (or a passive rod when no tendons)")

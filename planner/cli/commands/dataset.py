@@ -108,10 +108,10 @@ def run_check(args) -> Output:
     ds = read_dataset(resolve_data(args.data))
     robot = load_robot(args.robot or ds.resolve_robot())
     model = None
-    if robot.kind == "tendon-rod" and ds.meta.actuation == "displacement":
+    if robot.kinematic_model is not None and ds.meta.actuation == "displacement":
         from robots.models import get_model
 
-        model = get_model("cc", robot)
+        model = get_model(robot.kinematic_model, robot)
     warnings = check_against_robot(ds, robot, model)
     summary = ds.summary()
     quality = data_quality(ds)

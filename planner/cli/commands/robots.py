@@ -18,31 +18,16 @@ def register(sub, common) -> None:
     p.set_defaults(func=run_show)
 
 
-def _summary(robot) -> dict:
-    out = {"name": robot.name, "kind": robot.kind, "description": robot.description}
-    if robot.kind == "tendon-rod":
-        out.update(length_m=robot.length, tendons=robot.n_tendons, sections=robot.n_sections,
-                   actuation=robot.actuation)
-    elif hasattr(robot, "length"):
-        out.update(length_m=robot.length)
-    return out
-
-
 def run_list(args) -> Output:
-    robots = [_summary(load_robot(name)) for name in builtin_names()]
+    robots = [load_robot(name).summary() for name in builtin_names()]
     lines = [f"{r['name']:22s} {r['kind']:12s} {r['description']}" for r in robots]
     return Output({"robots": robots}, "\n".join(lines))
 
 
 def run_show(args) -> Output:
     robot = load_robot(args.name)
-    data = {"robot": robot.to_dict(), "summary": _summary(robot)}
-    if robot.kind == "tendon-rod":
-        bb = robot.backbone
-        data["derived"] = {
-            "section_ends_m": list(robot.section_ends),
-            "bending_stiffness_Nm2": bb.bending_stiffness, "torsional_stiffness_Nm2": bb.torsional_stiffness,
-            "axial_stiffness_N": bb.axial_stiffness, "shear_stiffness_N": bb.shear_stiffness,
-            "mass_per_length_kg_m": bb.mass_per_length,
-        }
+    data = {"robot": robot.to_dict(), "summary": robot.summary()}
+    derived = robot.derived()
+    if derived:
+        data["derived"] = derived
     return Output(data, json.dumps(data, indent=2))

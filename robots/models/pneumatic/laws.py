@@ -90,12 +90,6 @@ class ChamberLaw:
         """The stress scale: E for Hooke, G = E/3 (incompressible, nu = 0.5) for the others."""
         return E if self.name == "hooke" else E / 3.0
 
-    @property
-    def small_strain_factor(self) -> float:
-        """d phi / d lambda at lambda = 1 times modulus / E: 1 for Hooke and UNI, 4/3 for NR
-        (plane strain), sin^2-dependent for INF."""
-        return float(self.dphi(1.0)) * (1.0 if self.name == "hooke" else 1.0 / 3.0)
-
     # -- the curve ---------------------------------------------------------------------------
     def phi(self, lam: Any, m: _Math = _NP) -> Any:
         """Normalised engineering stress sigma / modulus at stretch ``lam`` (numpy or casadi)."""
