@@ -27,10 +27,6 @@ from planner.fileio import atomic_write_json, atomic_write_text
 FORMAT = "crp-trajectory/1"
 
 
-def _arr(x) -> np.ndarray | None:
-    return None if x is None else np.asarray(x, dtype=float)
-
-
 def _json_list(a: np.ndarray | None):
     if a is None:
         return None

@@ -15,8 +15,6 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.linalg import splu
 
-from solvers.errors import SolverError
-
 
 class BufferedFunction:
     """A CasADi function called through preallocated numpy buffers (no per-call allocation)."""
@@ -161,10 +159,3 @@ class NewtonSolver:
             return splu(self.pattern.matrix(nonzeros), permc_spec="COLAMD")
         except (RuntimeError, np.linalg.LinAlgError):
             return None
-
-
-def require_converged(result: NewtonResult, what: str, hint: str) -> NewtonResult:
-    if not result.converged:
-        raise SolverError(f"{what}: Newton failed after {result.iterations} iterations "
-                          f"(residual {result.residual:.3g}: {result.message}); {hint}")
-    return result
