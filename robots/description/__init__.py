@@ -1,18 +1,21 @@
 """Robot descriptions: one TOML file per robot, validated on load.
 
-Each ``kind`` (``tendon-rod``, ``pneumatic``, ``sshape-prbm``, ``subsegment``) registers a schema and
-a builder in its own module; :func:`load_robot` dispatches on the ``kind`` key. Built-in robots live
-in ``robots/descriptions/*.toml`` and are addressed by their file stem.
+Each ``kind`` (``tendon-rod``, ``pneumatic``, ``sshape-prbm``, ``subsegment``) is a module of this
+folder that declares ``KIND = KindSpec(kind, schema, build, summary)`` (found by
+:mod:`robots.plugins`); :func:`load_robot` dispatches on the ``kind`` key. Built-in robots live in
+``robots/descriptions/*.toml`` and are addressed by their file stem.
 """
 
 from __future__ import annotations
 
 import tomllib
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 from typing import Any, Callable
 
 from robots.errors import DescriptionError
+from robots.plugins import constant, discover
 from robots.schema import Context, validate
 
 BUILTIN_DIR = Path(__file__).resolve().parent.parent / "descriptions"
@@ -23,26 +26,21 @@ class KindSpec:
     """How to read one kind of robot: its schema and the builder that turns a validated dict into
     the kind's dataclass."""
 
+    kind: str
     schema: dict
     build: Callable[[dict, Context], Any]
     summary: str
 
 
-_KINDS: dict[str, KindSpec] = {}
-
-
-def register_kind(kind: str, schema: dict, build: Callable[[dict, Context], Any], summary: str) -> None:
-    _KINDS[kind] = KindSpec(schema, build, summary)
+@cache
+def _kinds() -> dict[str, KindSpec]:
+    # Found on first use, not on import: each kind module imports this package's helpers.
+    modules = discover("robots.description", constant("KIND", key=lambda _, spec: spec.kind))
+    return {kind: module.KIND for kind, module in modules.items()}
 
 
 def kinds() -> list[str]:
-    _load_kind_modules()
-    return sorted(_KINDS)
-
-
-def _load_kind_modules() -> None:
-    # Imported lazily so that each kind module can import this package's helpers.
-    from robots.description import pneumatic, sshape, subsegment, tendon_rod  # noqa: F401
+    return sorted(_kinds())
 
 
 def builtin_names() -> list[str]:
@@ -78,14 +76,13 @@ def parse_toml(path: Path) -> dict:
 
 def load_dict(data: dict, source: str = "<dict>") -> Any:
     """Validate and build a robot from an already-parsed description table."""
-    _load_kind_modules()
     ctx = Context(source)
     kind = data.get("kind")
     if kind is None:
-        raise ctx.fail("kind", "missing; expected one of " + ", ".join(sorted(_KINDS)))
-    if kind not in _KINDS:
-        raise ctx.fail("kind", f"got {kind!r}, expected one of " + ", ".join(sorted(_KINDS)))
-    spec = _KINDS[kind]
+        raise ctx.fail("kind", "missing; expected one of " + ", ".join(kinds()))
+    if kind not in _kinds():
+        raise ctx.fail("kind", f"got {kind!r}, expected one of " + ", ".join(kinds()))
+    spec = _kinds()[kind]
     clean = validate(data, spec.schema, ctx)
     return spec.build(clean, ctx)
 
@@ -94,8 +91,3 @@ def load_robot(name_or_path: str | Path) -> Any:
     """Load a built-in robot by name, or a description file by path."""
     path = resolve(name_or_path)
     return load_dict(parse_toml(path), source=str(path))
-
-
-def kind_summary(kind: str) -> str:
-    _load_kind_modules()
-    return _KINDS[kind].summary

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from robots.description import register_kind
+from robots.description import KindSpec
 from robots.description.common import COMMON_KEYS, RobotBase
 from robots.schema import Context, Field, Table, TableList, require
 
@@ -97,4 +97,4 @@ def _build(data: dict, ctx: Context) -> PneumaticRobot:
     )
 
 
-register_kind("pneumatic", SCHEMA, _build, "soft segment actuated by fibre-reinforced pressure chambers")
+KIND = KindSpec("pneumatic", SCHEMA, _build, "soft segment actuated by fibre-reinforced pressure chambers")

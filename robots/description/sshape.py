@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from robots.description import register_kind
+from robots.description import KindSpec
 from robots.description.common import COMMON_KEYS, RobotBase
 from robots.errors import DescriptionError
 from robots.schema import Context, Field, Table, require
@@ -120,4 +120,4 @@ def _build(data: dict, ctx: Context) -> SShapeRobot:
                        backbone=data["backbone"], tendon=data["tendon"])
 
 
-register_kind("sshape-prbm", SCHEMA, _build, "planar S-shaped printed backbone, pseudo-rigid-body model")
+KIND = KindSpec("sshape-prbm", SCHEMA, _build, "planar S-shaped printed backbone, pseudo-rigid-body model")
