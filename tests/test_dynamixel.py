@@ -219,7 +219,7 @@ def final_torque(record) -> dict[int, int]:
 
 def test_executor_plays_a_trajectory_through_the_servos_and_stops_safely_on_fault(tmp_path):
     from planner.execlog import read_log
-    from planner.executor.core import Executor
+    from planner.executor.core import Executor, ExecutorConfig
     from planner.pipeline import plan
     from planner.request import PlanRequest
     from planner.security import make_envelope
@@ -233,7 +233,7 @@ def test_executor_plays_a_trajectory_through_the_servos_and_stops_safely_on_faul
         ex = None
         try:
             ex = Executor(robot, DynamixelAdapter(str(link), robot), log_path=str(tmp_path / f"{name}.log"), key=key,
-                          realtime=False)
+                          config=ExecutorConfig(realtime=False))
             verdict = ex.submit(make_envelope(traj.to_dict(), key))
             ex.run_offline(lambda e: e.mode != "idle" or not verdict.get("accepted"), 5)
             assert verdict["accepted"], verdict

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from planner.execlog import ExecLog, read_log
-from planner.executor.core import Executor, approach_move
+from planner.executor.core import Executor, ExecutorConfig, approach_move
 from planner.executor.limits import ExecutorLimits
 from planner.pipeline import plan
 from planner.request import PlanRequest
@@ -32,7 +32,7 @@ def circle() -> Trajectory:
 
 def make(tmp_path, adapter=None, name="x.log", **kw) -> Executor:
     adapter = adapter or SimulatedAdapter(ROBOT, "cc")
-    return Executor(ROBOT, adapter, log_path=str(tmp_path / name), key=KEY, realtime=False, **kw)
+    return Executor(ROBOT, adapter, log_path=str(tmp_path / name), key=KEY, config=ExecutorConfig(realtime=False, **kw))
 
 
 def run_command(ex: Executor, name: str) -> dict:
@@ -210,7 +210,8 @@ def test_the_real_loop_measures_a_stall_from_the_last_completed_tick(tmp_path, c
     import threading
 
     sim = StallingSim(ROBOT, "cc", stall_after=10 ** 9, stall_s=0.3)
-    ex = Executor(ROBOT, sim, log_path=str(tmp_path / "rt.log"), key=KEY, max_late_s=0.05, rt_priority=None)
+    ex = Executor(ROBOT, sim, log_path=str(tmp_path / "rt.log"), key=KEY,
+                  config=ExecutorConfig(max_late_s=0.05, rt_priority=None))
     ex.start()
     try:
         assert ex.submit(make_envelope(circle.to_dict(), KEY))["accepted"]
@@ -350,7 +351,8 @@ def test_closed_loop_reduces_tracking_error_under_an_unmodelled_effect(tmp_path,
 
 def test_state_messages_are_json(tmp_path, circle):
     published = []
-    ex = make(tmp_path, publish=lambda m: published.append(json.dumps(m, allow_nan=False)))
+    ex = make(tmp_path)
+    ex.attach(lambda m: published.append(json.dumps(m, allow_nan=False)))
     load(ex, make_envelope(circle.to_dict(), KEY))
     events = [json.loads(m)["event"] for m in published if json.loads(m)["event"]]
     assert any(e["type"] == "accepted" for e in events)

@@ -285,14 +285,15 @@ def test_cli_plan_bag(tmp_path):
 
 def test_executor_log_exports_as_a_bag(tmp_path, small_plan):
     from planner.execlog import read_log
-    from planner.executor.core import Executor
+    from planner.executor.core import Executor, ExecutorConfig
     from planner.security import make_envelope
     from robots.adapters.sim import SimulatedAdapter
     from robots.description import load_robot
 
     robot = load_robot("seed001-tdcr")
     key = b"rosbag-test-key-0123456789abcdef"
-    ex = Executor(robot, SimulatedAdapter(robot, "cc"), log_path=str(tmp_path / "x.log"), key=key, realtime=False)
+    ex = Executor(robot, SimulatedAdapter(robot, "cc"), log_path=str(tmp_path / "x.log"), key=key,
+                  config=ExecutorConfig(realtime=False))
     try:
         verdict = ex.submit(make_envelope(small_plan.to_dict(), key))
         ex.run_offline(lambda e: e.mode != "idle" or not verdict.get("accepted"), 5)

@@ -15,7 +15,7 @@ import pytest
 
 from planner.auth import AuthError, ReplayGuard, Signer, Verifier, throwaway_keys
 from planner.execlog import read_log
-from planner.executor.core import Executor
+from planner.executor.core import Executor, ExecutorConfig
 from planner.executor.intake import Intake, parse_and_check
 from planner.executor.limits import ExecutorLimits
 from planner.pipeline import plan
@@ -40,8 +40,8 @@ def circle():
 
 
 def make(tmp_path, name="x.log", **kw) -> Executor:
-    return Executor(ROBOT, SimulatedAdapter(ROBOT, "cc"), log_path=str(tmp_path / name), key=KEY, realtime=False,
-                    executor_id="ex1", operators=Verifier.of(OPERATOR), **kw)
+    return Executor(ROBOT, SimulatedAdapter(ROBOT, "cc"), log_path=str(tmp_path / name), key=KEY,
+                    operators=Verifier.of(OPERATOR), config=ExecutorConfig(realtime=False, executor_id="ex1", **kw))
 
 
 def send(ex: Executor, message) -> dict:

@@ -162,14 +162,13 @@ class ExecutorConfig:
 
 
 class Executor:
-    """One robot, one adapter, one log. See the module docstring for the rules. ``config`` (or
-    its fields as keywords) says how it runs."""
+    """One robot, one adapter, one log. See the module docstring for the rules. ``key`` verifies
+    trajectories (the planner role's HMAC key), ``operators`` the signed commands; ``config`` says
+    how it runs; a transport attaches its publisher with :meth:`attach`."""
 
     def __init__(self, robot: Any, adapter: Adapter, *, log_path: str, key: bytes | None,
-                 config: ExecutorConfig | None = None, limits: ExecutorLimits | None = None,
-                 publish: Callable[[dict], None] | None = None, operators: Verifier | None = None,
-                 **fields: Any) -> None:
-        cfg = dataclasses.replace(config or ExecutorConfig(), **fields).check()
+                 operators: Verifier | None = None, config: ExecutorConfig | None = None) -> None:
+        cfg = dataclasses.replace(config or ExecutorConfig()).check()
         self.config = cfg
         self.robot = robot
         self.adapter = adapter
@@ -178,7 +177,7 @@ class Executor:
         self.id = cfg.executor_id or uuid.uuid4().hex[:12]
         self.rate_hz = float(cfg.rate_hz)
         self.period = 1.0 / self.rate_hz
-        self.publish = publish          # None until a transport is attached: events wait in _early
+        self.publish: Callable[[dict], None] | None = None   # until a transport attaches: events wait in _early
         self._early: list[dict] = []
         self.boot = uuid.uuid4().hex[:12]   # tells a client this run's state messages from a previous run's
         self.operators = operators or Verifier("operator")
@@ -237,7 +236,7 @@ class Executor:
         if not self.realtime and hasattr(adapter, "clock"):
             adapter.clock = self._virtual_clock
         actuation = getattr(adapter, "actuation", "")
-        self.limits = limits or ExecutorLimits.from_robot(robot, actuation)
+        self.limits = ExecutorLimits.from_robot(robot, actuation)
         if list(adapter.names) != self.limits.names:
             raise AdapterFault(f"adapter actuators {list(adapter.names)} differ from robot '{robot.name}' tendons "
                                f"{self.limits.names}")

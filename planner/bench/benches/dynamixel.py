@@ -83,13 +83,13 @@ def exchanges(adapter, n: int) -> np.ndarray:
 
 
 def executor_jitter(robot, link: str, traj, rate_hz: float, tmp: Path) -> tuple[np.ndarray, dict]:
-    from planner.executor.core import Executor
+    from planner.executor.core import Executor, ExecutorConfig
     from planner.security import make_envelope
     from robots.adapters.dynamixel import DynamixelAdapter
 
     key = secrets.token_bytes(32)
-    ex = Executor(robot, DynamixelAdapter(link, robot), log_path=str(tmp / "bench.log"), key=key, rate_hz=rate_hz,
-                  rt_priority=50, max_late_s=1.0).start()
+    ex = Executor(robot, DynamixelAdapter(link, robot), log_path=str(tmp / "bench.log"), key=key,
+                  config=ExecutorConfig(rate_hz=rate_hz, rt_priority=50, max_late_s=1.0)).start()
     try:
         samples = played_lateness(ex, make_envelope(traj.to_dict(), key))
         info = {"mode": ex.mode, "fault": ex.fault}

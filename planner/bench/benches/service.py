@@ -133,7 +133,7 @@ session.close()
 
 def _executor_node(rate_hz: float, key: bytes, tmp: str, rt_priority: int | None, endpoint: str | None):
     from planner.auth import Signer
-    from planner.executor.core import Executor
+    from planner.executor.core import Executor, ExecutorConfig
     from planner.executor.node import ExecutorNode
     from planner.service.config import ZenohOptions
     from robots.adapters.sim import SimulatedAdapter
@@ -141,7 +141,7 @@ def _executor_node(rate_hz: float, key: bytes, tmp: str, rt_priority: int | None
 
     robot = load_robot("seed001-tdcr")
     ex = Executor(robot, SimulatedAdapter(robot, "cc"), log_path=os.path.join(tmp, "bench.log"), key=key,
-                  executor_id="bench", rate_hz=rate_hz, state_every=1, rt_priority=rt_priority)
+                  config=ExecutorConfig(executor_id="bench", rate_hz=rate_hz, state_every=1, rt_priority=rt_priority))
     options = ZenohOptions(mode="peer", listen=[endpoint] if endpoint else [])
     return ex, ExecutorNode(ex, options, signer=Signer.generate("executor")).start()
 
