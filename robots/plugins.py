@@ -67,8 +67,8 @@ def classes(base: type, attr: str = "name") -> Declares:
 
     def declares(module: ModuleType) -> Iterable[tuple[str, Any]]:
         for value in vars(module).values():
-            if (isinstance(value, type) and issubclass(value, base) and value.__module__ == module.__name__
-                    and attr in vars(value)):
+            if (isinstance(value, type) and issubclass(value, base) and value is not base
+                    and value.__module__ == module.__name__ and attr in vars(value)):
                 yield getattr(value, attr), value
 
     return declares

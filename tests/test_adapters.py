@@ -87,7 +87,7 @@ def test_effect_specs_and_adapter_specs_fail_clearly():
         effect_from_spec("gravity=1")
     with pytest.raises(ModelInputError, match="fx,fy,fz"):
         effect_from_spec("tip_load=1,2")
-    with pytest.raises(ModelInputError, match="allowed: sim, serial:PORT"):
+    with pytest.raises(ModelInputError, match="allowed: dynamixel:PORT, serial:PORT, sim"):
         open_adapter("can:0", ROBOT)
     with pytest.raises(ModelInputError, match="give the port"):
         open_adapter("serial", ROBOT)

@@ -23,6 +23,7 @@ dynamixel:/dev/ttyUSB0``.
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 from typing import Any
@@ -51,6 +52,21 @@ class DynamixelAdapter(Adapter):
     """Servos on ``port`` (e.g. /dev/ttyUSB0, or a pseudo-terminal in tests) for ``robot``."""
 
     kind = "dynamixel"
+    spec = "dynamixel:PORT"
+    example = "dynamixel:/dev/ttyUSB0"
+
+    @classmethod
+    def open(cls, arg: str, robot: Any, **options: Any) -> "DynamixelAdapter":
+        return cls(arg, robot, **options)
+
+    @classmethod
+    def add_arguments(cls, group: argparse._ArgumentGroup) -> None:
+        """No options of its own: servo ids and drum radius come from the robot description
+        ([drive], docs/dynamixel.md); the bus is a serial line and answers within --serial-timeout."""
+
+    @classmethod
+    def from_args(cls, arg: str, robot: Any, args: argparse.Namespace) -> "DynamixelAdapter":
+        return cls(arg, robot, timeout_s=args.serial_timeout)
 
     def __init__(self, port: str, robot: Any, *, timeout_s: float | None = None, baud: int | None = None,
                  control: str | None = None) -> None:

@@ -20,6 +20,7 @@ executor stops safely.
 
 from __future__ import annotations
 
+import argparse
 import os
 import select
 import termios
@@ -115,6 +116,21 @@ class SerialAdapter(Adapter):
     """Speaks ``crp-serial/1`` on ``port`` (e.g. /dev/ttyACM0, or a pseudo-terminal in tests)."""
 
     kind = "serial"
+    spec = "serial:PORT"
+    example = "serial:/dev/ttyACM0"
+
+    @classmethod
+    def open(cls, arg: str, robot: Any, **options: Any) -> "SerialAdapter":
+        return cls(arg, robot, **options)
+
+    @classmethod
+    def add_arguments(cls, group: argparse._ArgumentGroup) -> None:
+        group.add_argument("--serial-timeout", type=float, default=0.05,
+                           help="serial: answer timeout in s (default 0.05; the dynamixel bus uses it too)")
+
+    @classmethod
+    def from_args(cls, arg: str, robot: Any, args: argparse.Namespace) -> "SerialAdapter":
+        return cls(arg, robot, timeout_s=args.serial_timeout)
 
     def __init__(self, port: str, robot: Any = None, *, baud: int = 115200, timeout_s: float = 0.05,
                  actuation: str | None = None) -> None:

@@ -12,6 +12,7 @@ the commanded values to those that reach the backbone, tip effects move the comp
 
 from __future__ import annotations
 
+import argparse
 import math
 import time
 from dataclasses import dataclass
@@ -115,6 +116,29 @@ class SimulatedAdapter(Adapter):
     dead link). ``clock`` can be replaced for simulation faster than real time."""
 
     kind = "sim"
+    spec = "sim"
+    example = "sim"
+
+    @classmethod
+    def open(cls, arg: str, robot: Any, **options: Any) -> "SimulatedAdapter":
+        return cls(robot, **options)
+
+    @classmethod
+    def add_arguments(cls, group: argparse._ArgumentGroup) -> None:
+        group.add_argument("--sim-model", default="cc", help="model the sim adapter drives (default cc)")
+        group.add_argument("--sim-effect", action="append", default=[], metavar="NAME=VALUES",
+                           help="hidden effect of the sim adapter: actuator_gain=0.8, actuator_offset=0.001, "
+                                "tip_load=0,-0.01,0")
+        group.add_argument("--sim-noise-tip", type=float, default=0.0, help="sim tip measurement noise, m (1 sigma)")
+        group.add_argument("--sim-tip-every", type=int, default=1,
+                           help="sim: evaluate the model tip every N ticks (a Cosserat solve costs ms; default 1)")
+        group.add_argument("--sim-fail-after", type=int,
+                           help="sim adapter stops answering after N setpoints (rehearsal)")
+
+    @classmethod
+    def from_args(cls, arg: str, robot: Any, args: argparse.Namespace) -> "SimulatedAdapter":
+        return cls(robot, model=args.sim_model, effects=[effect_from_spec(s) for s in args.sim_effect],
+                   noise_tip=args.sim_noise_tip, fail_after=args.sim_fail_after, tip_every=args.sim_tip_every)
 
     def __init__(self, robot: Any, model: Any = "cc", *, effects: Sequence[SimEffect] = (), lag_s: float = 0.0,
                  noise_actuator: float = 0.0, noise_tip: float = 0.0, seed: int | None = None,

@@ -8,6 +8,7 @@ import threading
 
 from planner.cli import Output
 from planner.service import config as zconfig
+from robots.adapters import adapter_classes
 
 
 def register(sub, common) -> None:
@@ -16,8 +17,9 @@ def register(sub, common) -> None:
                                    "robot's own limits, play it through the adapter and log everything. Runs until "
                                    "SIGINT/SIGTERM. See docs/service.md.")
     p.add_argument("--robot", default="seed001-tdcr", help="robot description (built-in name or .toml path)")
-    p.add_argument("--adapter", default="sim", help="sim | serial:PORT | dynamixel:PORT (default sim); dynamixel "
-                   "takes servo ids and drum radius from the robot description ([drive], docs/ros.md)")
+    adapters = adapter_classes()
+    p.add_argument("--adapter", default="sim", help=f"{' | '.join(cls.spec for cls in adapters.values())} "
+                   "(default sim); each adapter's own options are listed under its name")
     p.add_argument("--id", help="executor id (default: random); part of the key expressions")
     p.add_argument("--log", default="executor.log", help="append-only log file (default ./executor.log)")
     p.add_argument("--rate", type=float, default=500.0, help="control rate in Hz (default 500)")
@@ -48,15 +50,9 @@ def register(sub, common) -> None:
                    help="SCHED_FIFO priority of the control thread when permitted (root/CAP_SYS_NICE), 0 = normal "
                         "priority (default 50; refused quietly without the right, noted in the log)")
     p.add_argument("--closed-loop", action="store_true", help="correct setpoints from the measured tip (QP fast path)")
-    p.add_argument("--sim-model", default="cc", help="model the sim adapter drives (default cc)")
-    p.add_argument("--sim-effect", action="append", default=[], metavar="NAME=VALUES",
-                   help="hidden effect of the sim adapter: actuator_gain=0.8, actuator_offset=0.001, tip_load=0,-0.01,0")
-    p.add_argument("--sim-noise-tip", type=float, default=0.0, help="sim tip measurement noise, m (1 sigma)")
-    p.add_argument("--sim-tip-every", type=int, default=1,
-                   help="sim: evaluate the model tip every N ticks (a Cosserat solve costs ms; default 1)")
-    p.add_argument("--sim-fail-after", type=int, help="sim adapter stops answering after N setpoints (rehearsal)")
-    p.add_argument("--serial-timeout", type=float, default=0.05, help="serial: answer timeout in s (default 0.05)")
     zconfig.add_arguments(p)
+    for cls in adapters.values():
+        cls.add_arguments(p.add_argument_group(f"--adapter {cls.spec}", cls.add_arguments.__doc__))
     p.set_defaults(func=run)
 
 
@@ -66,8 +62,7 @@ def run(args) -> Output:
     from planner.executor.node import ExecutorNode
     from planner.auth import keys_dir_file, load_credentials
     from planner.security import load_key
-    from robots.adapters import AdapterFault, open_adapter
-    from robots.adapters.sim import effect_from_spec
+    from robots.adapters import AdapterFault, adapter_from_args
     from robots.description import load_robot
 
     robot = load_robot(args.robot)
@@ -83,12 +78,7 @@ def run(args) -> Output:
         raise RequestError("no executor key: give --executor-key FILE or --keys-dir; the executor signs its state "
                            "messages so that clients can tell them from forged ones")
     options = zconfig.from_args(args)
-    if args.adapter == "sim":
-        adapter = open_adapter("sim", robot, model=args.sim_model, effects=[effect_from_spec(s) for s in args.sim_effect],
-                               noise_tip=args.sim_noise_tip, fail_after=args.sim_fail_after,
-                               tip_every=args.sim_tip_every)
-    else:
-        adapter = open_adapter(args.adapter, robot, timeout_s=args.serial_timeout)
+    adapter = adapter_from_args(args.adapter, robot, args)
     try:
         config = ExecutorConfig(executor_id=args.id, rate_hz=args.rate, idle_rate_hz=args.idle_rate,
                                 state_every=args.state_every, sync_interval_s=args.sync_interval,
