@@ -1,26 +1,21 @@
 """Effect library: unmodelled physics a mechanics model can be given or not, one effect per module.
 
-``get_effect("tendon_friction")`` builds one; :data:`EFFECTS` lists them by name. Each declares its
-1-3 parameters (nominal value = switched off, bounds, unit) and the ports through which it acts
-(:mod:`robots.effects.base`). The sim-to-real diagnosis adds them to a calibrated model one at a
-time and keeps those the data support.
+``get_effect("tendon_friction")`` builds one; :data:`EFFECTS` lists them by name. An effect is an
+:class:`~robots.effects.base.Effect` subclass in a module of this folder that sets ``name`` in its
+class body (found by :mod:`robots.plugins`). Each declares its 1-3 parameters (nominal value =
+switched off, bounds, unit), the ports through which it acts and its ``rank``: :data:`EFFECTS` is
+in rank order, the order in which the sim-to-real diagnosis adds them to a calibrated model one at
+a time (keeping those the data support) and breaks ties.
 """
 
 from __future__ import annotations
 
-from robots.effects.axial_compression import AxialCompression
-from robots.effects.backlash import Backlash
 from robots.effects.base import Effect, ModelState, SampleContext, low_pass, motion_direction, play  # noqa: F401
-from robots.effects.calibration_offset import CalibrationOffset
-from robots.effects.creep import Creep
-from robots.effects.gravity import Gravity
-from robots.effects.hyperelastic import Hyperelastic
-from robots.effects.tendon_elasticity import TendonElasticity
-from robots.effects.tendon_friction import TendonFriction
 from robots.errors import ModelInputError
+from robots.plugins import classes, discover
 
-EFFECTS: dict[str, type[Effect]] = {cls.name: cls for cls in (
-    Gravity, TendonFriction, TendonElasticity, AxialCompression, Backlash, Creep, CalibrationOffset, Hyperelastic)}
+EFFECTS: dict[str, type[Effect]] = dict(sorted(discover("robots.effects", classes(Effect)).items(),
+                                               key=lambda item: item[1].rank))
 
 
 def effect_names() -> list[str]:

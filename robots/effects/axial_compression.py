@@ -17,6 +17,7 @@ class AxialCompression(Effect):
     summary = "backbone shortening of each section proportional to the tension running through it"
     actuations = ("tension", "displacement")
     order = 45
+    rank = 40
     uses_state = True
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:

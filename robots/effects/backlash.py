@@ -20,6 +20,7 @@ class Backlash(Effect):
     summary = "dead band in each drive (play operator, optionally with rounded engagement)"
     actuations = ("displacement",)
     order = 10
+    rank = 50
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         wmax = max(0.2 * float(np.max(ctx.span)), 1e-6)

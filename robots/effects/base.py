@@ -101,6 +101,8 @@ class Effect:
     summary: ClassVar[str] = ""
     actuations: ClassVar[tuple[str, ...]] = ("tension", "displacement", "pressure")
     order: ClassVar[int] = 50            # position in the input chain (motor first, robot last)
+    rank: ClassVar[int]                  # place in robots.effects.EFFECTS: the diagnosis screens
+                                         # effects in this order and breaks ties by it
     uses_state: ClassVar[bool] = False   # reads ModelState (needs a fixed-point re-solve)
     model_roles: ClassVar[tuple[str, ...]] = ()
 

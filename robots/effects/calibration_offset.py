@@ -25,6 +25,7 @@ class CalibrationOffset(Effect):
     name = "calibration_offset"
     summary = "actuator zero offsets (per section, or one common offset)"
     order = 5
+    rank = 70
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         groups = offset_groups(ctx)

@@ -26,6 +26,7 @@ class Creep(Effect):
     name = "creep"
     summary = "viscoelastic drift: command plus a share of its exponential lag"
     order = 40
+    rank = 60
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         lo, hi = _tau_bounds(ctx)

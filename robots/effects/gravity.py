@@ -19,6 +19,7 @@ class Gravity(Effect):
     name = "gravity"
     summary = "weight of the body (scale >= 0 of the described masses; direction from the mounts)"
     order = 0
+    rank = 10
     model_roles = ("gravity",)
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:

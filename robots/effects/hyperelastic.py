@@ -15,6 +15,7 @@ class Hyperelastic(Effect):
     summary = "nonlinear chamber law: pressure-dependent gain (pneumatic)"
     actuations = ("pressure",)
     order = 35
+    rank = 80
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         return {"c1": ParamSpec(0.0, -0.5, 2.0, "1", doc="linear change of gain with pressure"),

@@ -18,6 +18,7 @@ class TendonElasticity(Effect):
     summary = "tendon/drive compliance relative to the description and its stiffening with stretch"
     actuations = ("displacement",)
     order = 30
+    rank = 30
     model_roles = ("tendon_stiffness_scale", "tendon_hardening")
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:

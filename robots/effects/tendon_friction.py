@@ -28,6 +28,7 @@ class TendonFriction(Effect):
     summary = "capstan attenuation of the tendon load, switching with the sliding direction (stick band)"
     actuations = ("tension", "displacement")
     order = 20
+    rank = 20
     uses_state = True
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
