@@ -11,7 +11,10 @@ squared column norm of ``W J`` (so ``reg`` is dimensionless) and the bounds are 
 and the rate bounds over one correction step. Its size is fixed per robot (n actuators, n
 constraints), so :class:`CorrectionQP` sets OSQP up once and afterwards only updates the values of
 P, q, l and u: qpsolvers rebuilds its solver on every call, which costs more than the solve.
-Use qpsolvers for one-off QPs only.
+That kept-alive object (``qp_solver="osqp"``, the default) is the executor's hot path; any other
+``qp_solver`` names a qpsolvers backend (``"qpsolvers:osqp"`` for qpsolvers' own OSQP) and solves
+the same scaled QP through :func:`qpsolvers.solve_qp`, one set-up per solve: for comparing solvers
+offline, never for the control loop.
 
 This module knows no robots: :func:`correct` takes any object with ``tip(u)`` and
 ``tip_jacobian(u)`` (the :class:`robots.models.base.Model` interface).
@@ -76,14 +79,34 @@ class QPResult:
 class CorrectionQP:
     """min ||W (J du - e)||^2 + reg s^2 ||du||^2, l <= du <= u, for a fixed size n.
 
-    One OSQP object lives as long as this object; each :meth:`solve` updates P, q, l, u in place
-    and warm-starts from the previous solution. ``setups`` counts OSQP set-ups (stays 1)."""
+    With ``qp_solver="osqp"`` one OSQP object lives as long as this object; each :meth:`solve`
+    updates P, q, l, u in place and warm-starts from the previous solution. ``setups`` counts OSQP
+    set-ups (stays 1). Any other ``qp_solver`` is a qpsolvers backend, set up on every solve."""
 
-    def __init__(self, n: int, reg: float = 1e-6, eps: float = 1e-10, max_iter: int = 4000) -> None:
+    def __init__(self, n: int, reg: float = 1e-6, eps: float = 1e-10, max_iter: int = 4000,
+                 qp_solver: str = "osqp") -> None:
         if n < 1:
             raise SolverError(f"CorrectionQP: n = {n}, expected at least one variable")
         self.n = n
         self.reg = float(reg)
+        self.qp_solver = qp_solver
+        self.solves = 0
+        self._lock = threading.Lock()
+        if qp_solver != "osqp":
+            # imported here, not at the top: the control loop's first correction never waits on it
+            import qpsolvers
+
+            self._backend = qp_solver.removeprefix("qpsolvers:")
+            if self._backend not in qpsolvers.available_solvers:
+                raise SolverError(f"CorrectionQP: qp_solver {qp_solver!r}: not a qpsolvers backend installed here; "
+                                  f"available: osqp (kept alive), {', '.join(qpsolvers.available_solvers)}")
+            # the kept-alive object's settings where the backend is OSQP too (same answer to tolerance)
+            self._options = ({"eps_abs": eps, "eps_rel": eps, "polishing": False, "max_iter": max_iter,
+                              "raise_error": False}
+                             if self._backend == "osqp" else {})
+            self._solver = None
+            self.setups = 0
+            return
         rows, cols = np.triu_indices(n)
         pattern = sp.csc_matrix((np.ones(rows.size), (rows, cols)), shape=(n, n))
         pattern.sort_indices()
@@ -96,8 +119,6 @@ class CorrectionQP:
                            eps_abs=eps, eps_rel=eps, polishing=False, warm_starting=True,
                            max_iter=max_iter, adaptive_rho=True)
         self.setups = 1
-        self.solves = 0
-        self._lock = threading.Lock()
 
     def solve(self, J, e, lower, upper, weights=None) -> QPResult:
         """Correction du for Jacobian J (m, n), tip error e (m,), bounds on du (n,)."""
@@ -130,6 +151,8 @@ class CorrectionQP:
         q = -2.0 * JD.T @ (We / scale)
         lx = lower / (d * scale)
         ux = upper / (d * scale)
+        if self._solver is None:
+            return self._solve_qpsolvers(P, q, lx, ux, d, scale, lower, upper, WJ, We)
         t0 = time.perf_counter()
         with self._lock:
             self._solver.update(Px=P[self._p_rows, self._p_cols], q=q, l=lx, u=ux)
@@ -144,18 +167,34 @@ class CorrectionQP:
         return QPResult(du, "solved", int(res.info.iter), elapsed, residual,
                         {"osqp_run_time_s": float(res.info.run_time), "osqp_status": status})
 
+    def _solve_qpsolvers(self, P, q, lx, ux, d, scale, lower, upper, WJ, We) -> QPResult:
+        """The same scaled QP through qpsolvers.solve_qp (a fresh set-up each call)."""
+        import qpsolvers
+
+        t0 = time.perf_counter()
+        x = qpsolvers.solve_qp(sp.csc_matrix(P), q, lb=lx, ub=ux, solver=self._backend, **self._options)
+        elapsed = time.perf_counter() - t0
+        with self._lock:
+            self.setups += 1
+            self.solves += 1
+        if x is None or not np.all(np.isfinite(x)):
+            raise SolverError(f"CorrectionQP: qpsolvers backend '{self._backend}' found no solution")
+        du = np.clip(x * d * scale, lower, upper)
+        return QPResult(du, "solved", 0, elapsed, float(np.linalg.norm(WJ @ du - We)),
+                        {"qpsolvers_solver": self._backend})
+
 
 _CACHE = threading.local()
 
 
-def shared_qp(n: int, reg: float = 1e-6) -> CorrectionQP:
+def shared_qp(n: int, reg: float = 1e-6, qp_solver: str = "osqp") -> CorrectionQP:
     """A per-thread CorrectionQP of size n (one OSQP object per thread and size)."""
     cache = getattr(_CACHE, "qps", None)
     if cache is None:
         cache = _CACHE.qps = {}
-    key = (n, reg)
+    key = (n, reg, qp_solver)
     if key not in cache:
-        cache[key] = CorrectionQP(n, reg=reg)
+        cache[key] = CorrectionQP(n, reg=reg, qp_solver=qp_solver)
     return cache[key]
 
 
@@ -183,16 +222,18 @@ def tip_weights(target_tip, weights=None) -> tuple[np.ndarray, np.ndarray]:
 
 
 def correct(model: Any, u, target_tip, bounds: QPBounds, *, weights=None, reg: float = 1e-6,
-            iterations: int = 1, qp: CorrectionQP | None = None, jacobian=None, tip=None) -> Correction:
+            iterations: int = 1, qp: CorrectionQP | None = None, jacobian=None, tip=None,
+            qp_solver: str = "osqp") -> Correction:
     """Move actuation ``u`` so that ``model``'s tip approaches ``target_tip`` within ``bounds``.
 
     Each iteration linearises with ``model.tip_jacobian(u)`` and solves the bounded QP (one
     Gauss-Newton step); ``iterations > 1`` re-linearises, for targets a few mm away. NaN entries of
     ``target_tip`` are free axes. ``jacobian``/``tip`` give a precomputed J and tip(u) for the first
-    iteration (the executor passes the measured tip as ``tip``)."""
+    iteration (the executor passes the measured tip as ``tip``). ``qp_solver``: see the module doc
+    (ignored when ``qp`` is given)."""
     u0 = np.asarray(u, dtype=float).reshape(-1).copy()
     target, w = tip_weights(target_tip, weights)
-    qp = qp or shared_qp(u0.size, reg)
+    qp = qp or shared_qp(u0.size, reg, qp_solver)
     cur = u0.copy()
     total_time = 0.0
     steps = []

@@ -46,6 +46,49 @@ def test_weights_ignore_free_axes():
     assert res.du[0] == pytest.approx(1.0, abs=1e-7) and abs(res.du[1]) < 1e-7
 
 
+def _qp_cases():
+    """The QPs of the tests above: (J, e, lower, upper, weights, reg)."""
+    rng = np.random.default_rng(1)
+    for _ in range(10):
+        yield (rng.normal(size=(3, 4)) * 7.0, rng.normal(size=3) * 1e-3, -np.abs(rng.normal(size=4)) * 5e-5,
+               np.abs(rng.normal(size=4)) * 5e-5, None, 0.0)
+    rng = np.random.default_rng(2)
+    yield rng.normal(size=(3, 5)), rng.normal(size=3), -np.full(5, 1e3), np.full(5, 1e3), None, 1e-3
+    yield np.eye(3)[:, :2].copy(), np.array([1.0, 2.0, 0.0]), -np.full(2, 10.0), np.full(2, 10.0), [1, 0, 1], 0.0
+
+
+def _qpsolvers_names():
+    import qpsolvers
+
+    return ["qpsolvers:osqp"] + [name for name in qpsolvers.available_solvers if name != "osqp"]
+
+
+@pytest.mark.parametrize("qp_solver", _qpsolvers_names())
+def test_qpsolvers_path_gives_the_kept_alive_osqp_solution(qp_solver):
+    for J, e, lo, hi, w, reg in _qp_cases():
+        kept = CorrectionQP(J.shape[1], reg=reg).solve(J, e, lo, hi, w)
+        qp = CorrectionQP(J.shape[1], reg=reg, qp_solver=qp_solver)
+        other = qp.solve(J, e, lo, hi, w)
+        assert qp.setups == qp.solves == 1 and other.info["qpsolvers_solver"] == qp_solver.removeprefix("qpsolvers:")
+        assert np.all(other.du >= lo) and np.all(other.du <= hi)
+        assert np.allclose(other.du, kept.du, rtol=0.0, atol=1e-7 * max(np.abs(kept.du).max(), 1e-12)), qp_solver
+
+
+def test_correct_through_qpsolvers_retargets_the_cc_tip_like_osqp():
+    model = get_model("cc", load_robot("seed001-tdcr"))
+    u = np.array([0.002, 0.001, -0.002, -0.001])
+    target = model.tip(u) + np.array([5e-3, -2.5e-3, np.nan])
+    lo, hi = model.actuator_bounds()
+    kept = correct(model, u, target, QPBounds(lo, hi), iterations=3)
+    other = correct(model, u, target, QPBounds(lo, hi), iterations=3, qp_solver="qpsolvers:osqp")
+    assert np.allclose(other.u, kept.u, rtol=0.0, atol=1e-9) and other.error_after < 1e-6
+
+
+def test_unknown_qp_solver_is_refused_with_the_available_ones():
+    with pytest.raises(SolverError, match="available: osqp"):
+        CorrectionQP(2, qp_solver="no-such-solver")
+
+
 def test_bad_inputs_fail_with_a_clear_message():
     qp = CorrectionQP(2)
     with pytest.raises(SolverError, match="shape"):
