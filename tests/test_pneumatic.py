@@ -239,7 +239,7 @@ def test_base_frame_load_equals_its_body_frame_twin(model):
 
 
 def test_large_loads_converge_or_fail_in_one_line(model):
-    shape = model.forward([1.5e5, 0.0, 0.0], loads=Loads.tip(model.length, (1.8, 1.8, 0.0)), warm_start=False)
+    shape = model.forward([1.5e5, 0.0, 0.0], loads=Loads.tip(model.length, (1.8, 1.8, 0.0)), warm=False)
     assert np.all(np.isfinite(shape.positions))
     assert np.linalg.norm(matrix_to_rotvec(shape.tip_rotation)) < math.pi
 

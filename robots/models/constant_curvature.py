@@ -199,10 +199,13 @@ class ConstantCurvatureModel(Model):
         return self.geometry.displacements(bend, short)
 
     # -- Model interface ---------------------------------------------------------------------
-    def forward(self, u, **options) -> Shape:
+    def forward(self, u, *, params: dict | None = None, loads=None, gravity=None, warm: bool = True,
+                points_per_section: int | None = None) -> Shape:
+        """Pure geometry: no parameters, nothing kept between calls (``warm`` has no effect)."""
+        self.refuse_unsupported(loads, gravity)
         u = self.check_actuation(u, what="displacement")
         arcs, residual = self.arcs_from_displacements(u)
-        shape = backbone_from_arcs(arcs, options.get("points_per_section", self.points_per_section))
+        shape = backbone_from_arcs(arcs, self.points_per_section if points_per_section is None else points_per_section)
         shape.info = {"arcs": [(a.theta, a.phi, a.length) for a in arcs], "unexplained_displacement": residual}
         return shape
 

@@ -604,8 +604,8 @@ class CosseratModel(Model):
             w = res.w
         return res, steps
 
-    def forward(self, u, loads: Loads | None = None, gravity=None, params: dict | None = None,
-                guess=None, warm: bool = True, **options) -> Shape:
+    def forward(self, u, *, params: dict | None = None, loads: Loads | None = None, gravity=None,
+                warm: bool = True, guess=None) -> Shape:
         prob, sol = self.solve(u, loads, gravity, params, guess, warm)
         shape = prob.shape(sol)
         shape.info = {"iterations": sol.iterations, "residual": sol.residual, "seconds": sol.seconds,

@@ -131,8 +131,10 @@ class ECModel(Model):
                     dl[i] += self.cc.geometry.bend[i] @ bend + compression
         return dl
 
-    def forward(self, u, **options) -> Shape:
-        return self.cc_extensible.forward(u, **options)
+    def forward(self, u, *, params: dict | None = None, loads=None, gravity=None, warm: bool = True,
+                points_per_section: int | None = None) -> Shape:
+        self.refuse_unsupported(loads, gravity)
+        return self.cc_extensible.forward(u, points_per_section=points_per_section)
 
     def inverse(self, target: TipTarget, guess=None, **options) -> InverseResult:
         geo = self.cc.inverse(target, guess=guess, **options)

@@ -11,7 +11,7 @@ i.e. 2R sqrt(1 +- sin theta_i) +- 2(b - R or a - R) sin(theta_i / 2), and the ch
 points along alpha_i - theta_i / 2 (the tendon direction psi of eq. 9). The net tendon pull on
 link i is F_b = 2 F_t cos(phi_i) with phi_i of eq. (4). The force and moment balances (2), (8),
 (10) with the bearing forces eliminated are the stationarity of 1/2 K sum theta^2 + F_t sum s_i,
-which this module solves on the serial-chain engine of :mod:`robots.models.prbm` (one revolute
+which this module solves on the serial-chain engine of :mod:`robots.models.chain` (one revolute
 coordinate per pivot about the out-of-plane axis; external loads act through the same virtual
 work). Without external load the pivots decouple: K theta_i = -F_t d s_i / d theta_i, solved by
 :func:`bending_angles` as eq. (14), Theta = f(R, a, b, F_t, K).
@@ -32,7 +32,7 @@ from scipy.optimize import brentq
 from robots.errors import ModelInputError
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
-from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, damped_newton, tension_inverse
+from robots.models.chain import ChainLoads, SerialChain, WarmChainModel, damped_newton, tension_inverse
 from solvers.errors import SolverError
 from solvers.identification import FitResult, Parameter, fit
 
@@ -196,8 +196,9 @@ class SShapePRBModel(WarmChainModel):
         dq = -np.linalg.solve(st.J, st.grad_length.T @ self._gain)
         return out, st.kin.P[tip], self.chain.point_jacobian(st.kin, tip) @ dq
 
-    def forward(self, u, loads: Loads | None = None, params: dict | None = None, guess=None,
-                warm: bool = True, **options) -> Shape:
+    def forward(self, u, *, params: dict | None = None, loads: Loads | None = None, gravity=None,
+                warm: bool = True, guess=None) -> Shape:
+        self.refuse_unsupported(gravity=gravity)
         t0 = time.perf_counter()
         u, K, out = self._equilibrium(u, loads, params, guess, warm)
         kin = out.state.kin

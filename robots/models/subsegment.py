@@ -14,7 +14,7 @@ every disk they pass, the tension drops by the capstan factor exp(-mu w) (w = th
 the angle between its incoming and outgoing directions, eqs. 14-17) when the tendon slides
 towards the actuator (``sliding="pull"``, the tendon being wound in) and rises by exp(+mu w)
 when it is paid out (``"release"``); ``"none"`` drops friction. The equilibrium of every body
-(eqs. 24-25) is solved by damped Newton on the serial-chain engine of :mod:`robots.models.prbm`
+(eqs. 24-25) is solved by damped Newton on the serial-chain engine of :mod:`robots.models.chain`
 (the Jacobian includes the dependence of the capstan factors on the tendon directions).
 """
 
@@ -30,7 +30,7 @@ from robots.description.subsegment import spring_axial_stiffness, spring_bending
 from robots.errors import ModelInputError
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
 from robots.models.loads import Loads
-from robots.models.prbm import ChainLoads, SerialChain, WarmChainModel, _stable, damped_newton, tension_inverse
+from robots.models.chain import ChainLoads, SerialChain, WarmChainModel, damped_newton, stable_outcome, tension_inverse
 from solvers.errors import SolverError
 
 SLIDING = ("pull", "release", "none")
@@ -334,7 +334,7 @@ class SubsegmentModel(WarmChainModel):
         q0, lu = self._newton_start(guess, warm, self.chain.n)
         out = damped_newton(fun, q0, tol, max_iter=100, max_step=0.2, lu=lu)
         steps = 0
-        if not (out.converged and _stable(out, fun, lu is None)):
+        if not (out.converged and stable_outcome(out, fun, lu is None)):
             q = np.zeros(self.chain.n)
             for steps, lam in enumerate(np.linspace(0.1, 1.0, 10), start=1):
                 cl_l = self._chain_loads(u * lam, loads, self._gravity(gravity) * lam, params, sliding)
@@ -370,8 +370,8 @@ class SubsegmentModel(WarmChainModel):
         tip = self.disk_point[-1]
         return out, P[tip], self.chain.point_jacobian(st.kin, tip) @ dq
 
-    def forward(self, u, loads: Loads | None = None, gravity=None, params: dict | None = None, guess=None,
-                warm: bool = True, sliding: str | None = None, **options) -> Shape:
+    def forward(self, u, *, params: dict | None = None, loads: Loads | None = None, gravity=None,
+                warm: bool = True, guess=None, sliding: str | None = None) -> Shape:
         u, out = self._equilibrium(u, loads, gravity, params, guess, warm, sliding)
         kin = out.state.kin
         R = kin.R

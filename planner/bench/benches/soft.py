@@ -57,7 +57,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     loaded = [(p, Loads(points=(PointLoad(L, tuple(f)),))) for p, f in zip(pressures, forces)]
 
     def fwd(p, loads):
-        return model.forward(p, loads=loads, warm_start=False)
+        return model.forward(p, loads=loads, warm=False)
 
     sc, E, nu = model.sc, model.sc.youngs_modulus, model.sc.poisson_ratio
     loop = LoopModel(sc, model.law, 100)

@@ -149,16 +149,18 @@ class PneumaticModel(Model):
             self.last_stats = dict(k.stats)
         return k, y
 
-    def forward(self, u: Any, loads: Loads | None = None, params: dict | None = None,
-                local_loads: Sequence[LocalLoad] | None = None, warm_start: bool = False, **options: Any) -> Shape:
+    def forward(self, u: Any, *, params: dict | None = None, loads: Loads | None = None, gravity: Any = None,
+                warm: bool = False, local_loads: Sequence[LocalLoad] | None = None) -> Shape:
         """Pressures (Pa) -> shape. ``loads`` are in the base frame (what a fixed force sensor
         measures); ``local_loads`` are (s, force, moment) in the body frame at s (a follower load,
-        used by the force estimator). ``warm_start`` starts the tip-orientation solve of base-frame
+        used by the force estimator); the weight is the model option ``gravity``, not a forward
+        input. ``warm`` starts the tip-orientation solve of base-frame
         loads from the previous call's solution (faster along a sequence of nearby inputs; off by
         default so that a result never depends on what was computed before). Raises
         ModelInputError (LawRangeError) when a chamber's stress passes its law's threshold."""
+        self.refuse_unsupported(gravity=gravity)
         u = self.check_actuation(u)
-        k, y = self._evaluate(u, loads, local_loads, params, warm_start)
+        k, y = self._evaluate(u, loads, local_loads, params, warm)
         out = k.unpack(y)
         self._check(out)
         n = self.sections
@@ -176,7 +178,7 @@ class PneumaticModel(Model):
     def tip(self, u: Any, **options: Any) -> np.ndarray:
         u = self.check_actuation(u)
         k, y = self._evaluate(u, options.get("loads"), options.get("local_loads"), options.get("params"),
-                              options.get("warm_start", False))
+                              options.get("warm", False))
         return y[k.osl["pos"]][-3:].copy()
 
     def _check(self, out: dict) -> None:
@@ -228,9 +230,9 @@ class PneumaticModel(Model):
             u = lo + scale * x
             try:
                 if direction is None:   # consecutive evaluations are close: warm-start the load solve
-                    tip = self.tip(u, loads=loads, params=params, warm_start=True)
+                    tip = self.tip(u, loads=loads, params=params, warm=True)
                     return (w * (tip - target.position))[axes] / self.length
-                shape = self.forward(u, loads=loads, params=params, warm_start=True)
+                shape = self.forward(u, loads=loads, params=params, warm=True)
             except LawRangeError:
                 return np.full(size, 1.0)
             r = (w * (shape.tip_position - target.position))[axes] / self.length
