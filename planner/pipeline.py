@@ -29,7 +29,7 @@ from planner.request import PlanRequest
 from planner.trajectory import Trajectory
 from robots.description import load_robot
 from robots.errors import DescriptionError, ModelInputError
-from robots.models import get_model
+from robots.models import get_model, model_class, model_names
 from robots.models.base import TipTarget
 from solvers.errors import InfeasibleError, SolverError
 from solvers.time_scaling import piecewise_spline, time_parametrize
@@ -67,14 +67,22 @@ def load_for_request(request: PlanRequest):
         robot = load_robot(request.robot)
     except DescriptionError as exc:
         raise RequestError(str(exc)) from None
-    options = dict(request.model_options)
-    if request.model == "cosserat":
-        options.setdefault("actuation", "tension")  # plan in tensions; displacements follow
     try:
+        cls = model_class(request.model)
+        if cls.applies_to(robot) and not cls.capabilities.inverse:
+            raise RequestError(f"model: '{request.model}' cannot plan (it has no inverse); models that can plan for "
+                               f"robot '{robot.name}' (kind {robot.kind}): {', '.join(planning_models(robot))}")
+        options = {**cls.plan_options, **request.model_options}
         model = _cached_model(robot, request.model, options)
     except (ModelInputError, TypeError) as exc:
         raise RequestError(f"model: {exc}") from None
     return robot, model
+
+
+def planning_models(robot) -> list[str]:
+    """The models ``crp plan`` can use for ``robot``: they apply to its kind and have an inverse."""
+    return [name for name in model_names()
+            if model_class(name).applies_to(robot) and model_class(name).capabilities.inverse]
 
 
 def _bound_report(model, u: np.ndarray, limits: ChannelLimits) -> list[str]:

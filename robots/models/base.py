@@ -11,7 +11,8 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar, Sequence
+from types import MappingProxyType
+from typing import Any, ClassVar, Mapping, Sequence
 
 import numpy as np
 
@@ -156,6 +157,18 @@ class Model(ABC):
     stiffness_parameter: ClassVar[str | None] = None
     #: parameters ``crp calibrate`` fits by default (empty: all of :meth:`parameters`)
     calibration_defaults: ClassVar[tuple[str, ...]] = ()
+    #: model options ``crp plan`` uses unless the request sets them
+    plan_options: ClassVar[Mapping[str, Any]] = MappingProxyType({})
+
+    @classmethod
+    def applies_to(cls, robot: Any) -> bool:
+        """Whether the model can be built for ``robot`` (its kind is one of ``kinds``)."""
+        return not cls.kinds or robot.kind in cls.kinds
+
+    @classmethod
+    def actuation_modes(cls) -> tuple[str, ...]:
+        """The actuations the model offers: its ``actuation``, or those a model option chooses from."""
+        return (cls.actuation,)
 
     def __init__(self, robot: Any) -> None:
         self.robot = robot

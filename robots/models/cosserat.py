@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 import casadi as ca
@@ -413,6 +414,7 @@ class CosseratModel(Model):
     kinds = ("tendon-rod",)
     capabilities = Capabilities(inverse=True, gravity=True, loads=True, tendon_displacements=True)
     stiffness_parameter = "bending_scale"
+    plan_options = MappingProxyType({"actuation": "tension"})   # plan in tensions; displacements follow
 
     def __init__(self, robot, variant: str = "cosserat", actuation: str | None = None, max_step: float | None = None,
                  degree: int = 3, family: str = "legendre", load_stations=(), slack_smoothing: float = 0.01,
@@ -437,6 +439,10 @@ class CosseratModel(Model):
         self._active: np.ndarray | None = None  # QP active set of the last inverse step
         self._sqp_lu: dict[tuple, Any] = {}      # last factorisation the inverse used, per problem
         self.problem(tuple(load_stations))
+
+    @classmethod
+    def actuation_modes(cls) -> tuple[str, ...]:
+        return ("tension", "displacement")
 
     def forget_warm_start(self) -> None:
         self._last.clear()

@@ -395,12 +395,6 @@ class SubsegmentModel(WarmChainModel):
         }
         return shape
 
-    def disk_poses(self, u, **options) -> tuple[np.ndarray, np.ndarray]:
-        """(positions (n_disks + 1, 3), rotations (n_disks + 1, 3, 3)) of every disk, base first."""
-        _, out = self._equilibrium(u, **_kw(options))
-        kin = out.state.kin
-        return kin.P[self.disk_point].copy(), kin.R[np.r_[0, np.arange(1, self.n_sub + 1)]].copy()
-
     def tip_jacobian(self, u, step=None, **options) -> np.ndarray:
         return self._solve(u, **options)[2]
 
