@@ -16,7 +16,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from planner.calibration import calibrate
+from planner.fitting.calibrate import CalibrationOptions, calibrate
 from planner.datasets.format import read_dataset
 from planner.datasets.sources import resolve_data
 from robots.description import load_robot
@@ -44,7 +44,7 @@ def main() -> None:
     rows = {}
     for family in args.families.split(","):
         t0 = time.perf_counter()
-        cal = calibrate(fold(ds, family), robot, effects=args.effect)
+        cal = calibrate(fold(ds, family), robot, options=CalibrationOptions(effects=args.effect))
         rows[family] = {"left_out_mean_mm": cal.errors["val"]["mean_mm"], "train_mean_mm": cal.errors["train"]["mean_mm"],
                         "input_effects": cal.input_effect_table(), "seconds": time.perf_counter() - t0}
         if not args.json:

@@ -4,12 +4,14 @@ CLI reports train and held-out errors."""
 
 import json
 import subprocess
+from dataclasses import replace
 
 import numpy as np
 import pytest
 
-from planner.calibration import (calibrate, error_stats, evaluate, kabsch, load_calibrated, rotvec_to_matrix,
-                                 write_calibrated)
+from planner.fitting.calibrate import CalibrationOptions, calibrate, error_stats, evaluate
+from planner.fitting.output import load_calibrated, write_calibrated
+from planner.fitting.registration import kabsch, rotvec_to_matrix
 from planner.datasets import Dataset, Marker, Meta, Trial, read_dataset, write_dataset
 from robots.description import load_robot
 from robots.models import get_model
@@ -46,7 +48,7 @@ def setup():
     robot = load_robot("opencr-ftdcr-v4")
     model = get_model("pcc-statics", robot)
     ds = synthetic(robot, model)
-    cal = calibrate(ds, robot, model=model, loss="linear")
+    cal = calibrate(ds, robot, model=model, options=CalibrationOptions(loss="linear"))
     return robot, model, ds, cal
 
 
@@ -86,7 +88,7 @@ def test_fit_uses_train_only(setup):
     robot, model, ds, cal = setup
     bad = Dataset(ds.meta, ds.sample, ds.trial, ds.t, ds.act, {"tip": ds.markers["tip"].copy()})
     bad.markers["tip"][bad.split_mask("val")] += 0.05
-    cal2 = calibrate(bad, robot, model=model, loss="linear")
+    cal2 = calibrate(bad, robot, model=model, options=CalibrationOptions(loss="linear"))
     np.testing.assert_allclose(cal2.predict(ds), cal.predict(ds), atol=1e-9)
     assert cal2.errors["val"]["mean_mm"] > 40
 
@@ -131,7 +133,7 @@ def test_model_agnostic_path():
                 trials=(Trial("a", split="train"), Trial("b", split="test")))
     ds = Dataset(meta, np.arange(40), np.array(["a"] * 30 + ["b"] * 10, dtype=object), np.arange(40.0), U,
                  {"tip": meas})
-    cal = calibrate(ds, R(), model=Planar(R()), loss="linear", marker_offset="none")
+    cal = calibrate(ds, R(), model=Planar(R()), options=CalibrationOptions(loss="linear", marker_offset="none"))
     assert cal.params["gain"] == pytest.approx(80.0, rel=1e-4)
     assert cal.errors["test"]["max_mm"] < 5e-3 and cal.timing["fast_path"] is False   # the weak prior pulls a little
 
@@ -169,7 +171,7 @@ def test_cli_calibrate(setup, tmp_path):
 
 
 def test_thin_train_keeps_all_held_out(setup):
-    from planner.calibration import thin_train
+    from planner.fitting.calibrate import thin_train
 
     *_, ds, _ = setup
     keep = thin_train(ds, 3)
@@ -185,7 +187,7 @@ def test_backlash_input_effect_is_fitted_with_the_model(tmp_path):
     reaches the noise, and the calibration files reproduce its predictions, rows in any order."""
     from robots.effects import get_effect
 
-    from planner.calibration_inputs import InputEffects
+    from planner.fitting.inputs import InputEffects
 
     robot = load_robot("opencr-ftdcr-v4")
     model = get_model("pcc-statics", robot)
@@ -208,11 +210,11 @@ def test_backlash_input_effect_is_fitted_with_the_model(tmp_path):
     assert np.max(np.abs(felt - U)) == pytest.approx(6e-4, rel=1e-9) and get_effect("backlash").name == "backlash"
     res = model.solve_batch(felt, TRUE, stations=(robot.length,))
     ds.markers["tip"] = res.positions[:, 0] + rng.normal(0, 1e-4, (len(U), 3))
-    fit_names = ["bending_stiffness_scale", "zero_offset"]
-    plain = calibrate(ds, robot, model=model, loss="linear", fit_names=fit_names, fixed={k: TRUE[k] for k in
-                      ("tendon_angle_offset", "tendon_stiffness", "gravity")}, marker_offset="none")
-    cal = calibrate(ds, robot, model=model, loss="linear", fit_names=fit_names, fixed={k: TRUE[k] for k in
-                    ("tendon_angle_offset", "tendon_stiffness", "gravity")}, marker_offset="none", effects=["backlash"])
+    options = CalibrationOptions(loss="linear", fit_names=["bending_stiffness_scale", "zero_offset"],
+                                 fixed={k: TRUE[k] for k in ("tendon_angle_offset", "tendon_stiffness", "gravity")},
+                                 marker_offset="none")
+    plain = calibrate(ds, robot, model=model, options=options)
+    cal = calibrate(ds, robot, model=model, options=replace(options, effects=["backlash"]))
     width = cal.input_effect_table()["backlash"]["width"]
     assert width == pytest.approx(6e-4, rel=0.1)
     assert cal.errors["val"]["rms_mm"] < 0.25 < plain.errors["val"]["rms_mm"]      # noise 0.17 mm (3-D rms)
@@ -224,7 +226,7 @@ def test_backlash_input_effect_is_fitted_with_the_model(tmp_path):
 
 
 def test_calibration_refuses_effects_that_need_the_model_state():
-    from planner.calibration_inputs import InputEffects
+    from planner.fitting.inputs import InputEffects
     from planner.errors import RequestError
 
     with pytest.raises(RequestError, match="tendon_friction.*crp diagnose"):

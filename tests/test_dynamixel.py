@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 from dynamixel_sdk import COMM_SUCCESS, PacketHandler, PortHandler
 
-from planner.calibration import description_to_toml
+from planner.fitting.output import description_to_toml
 from robots.adapters import AdapterFault, open_adapter
 from robots.adapters.dynamixel import DynamixelAdapter
 from robots.adapters.dynamixel_emulator import ADDR, DynamixelEmulator, crc16, packet, stuff, unstuff

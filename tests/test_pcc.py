@@ -147,7 +147,7 @@ def test_parameters_and_errors(model):
 
 def test_calibrated_description_round_trip(v4, model, tmp_path):
     """Folding fitted values into a description and passing the rest reproduces the shape."""
-    from planner.calibration import description_to_toml
+    from planner.fitting.output import description_to_toml
 
     params = {"bending_stiffness_scale": [1.3, 0.9, 1.1], "tendon_angle_offset": np.linspace(-0.05, 0.05, 9),
               "tendon_stiffness": [6000.0, 7000.0, 8000.0], "zero_offset": np.full(9, 2e-4),

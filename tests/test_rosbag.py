@@ -356,11 +356,11 @@ def test_opencr_round_trips_through_a_bag_exactly(opencr_round_trip):
 
 
 def _calibrate(ds, nfev):
-    from planner.calibration import calibrate, thin_train
+    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
     from robots.description import load_robot
 
     sub = ds.subset(thin_train(ds, 8))
-    return calibrate(sub, load_robot("opencr-ftdcr-v4"), max_nfev=nfev)
+    return calibrate(sub, load_robot("opencr-ftdcr-v4"), options=CalibrationOptions(max_nfev=nfev))
 
 
 def test_opencr_bag_gives_the_same_calibration_numbers(opencr_round_trip):
@@ -374,7 +374,7 @@ def test_opencr_bag_gives_the_same_calibration_numbers(opencr_round_trip):
 
 @pytest.mark.slow
 def test_opencr_bag_gives_the_same_full_calibration(opencr_round_trip):
-    from planner.calibration import calibrate
+    from planner.fitting.calibrate import calibrate
     from robots.description import load_robot
 
     ds, back, _, _ = opencr_round_trip

@@ -8,10 +8,10 @@ measures the gap on held-out trials against a noise floor from repeated measurem
 untouched test trials how far each accepted effect shrinks the gap. See ``docs/diagnosis.md``.
 
 Modules: :mod:`~planner.diagnosis.context` (what the commands say), :mod:`~planner.diagnosis.split`,
-:mod:`~planner.diagnosis.noise`, :mod:`~planner.diagnosis.kernels` (batched mechanics),
-:mod:`~planner.diagnosis.predict` (kernel + effects + registration), :mod:`~planner.diagnosis.fit`,
+:mod:`~planner.diagnosis.noise`, :mod:`~planner.diagnosis.fit` (staged fits on the split),
 :mod:`~planner.diagnosis.identify` (greedy selection), :mod:`~planner.diagnosis.localise`,
-:mod:`~planner.diagnosis.report`, :mod:`~planner.diagnosis.run`.
+:mod:`~planner.diagnosis.report`, :mod:`~planner.diagnosis.run`. The batched mechanics (kernels) and
+the kernel + effects + registration predictor live in :mod:`planner.fitting`.
 """
 
 from planner.diagnosis.report import text_report, write_report  # noqa: F401

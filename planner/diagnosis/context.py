@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from planner.datasets.format import Dataset, DatasetError
+from planner.fitting.context import sample_context, trial_blocks, trial_index
 from robots.effects.base import SampleContext, motion_direction
 
 HOLD_TOL = 2.5e-3    # a command change below this share of the actuator's range is a hold (measured
@@ -34,69 +35,13 @@ class Prepared:
     mount: np.ndarray | None = None    # (N,) mount id per sample (or None)
 
 
-MIN_TRIALS = 6
-
-
-def _chunk_trials(ds: Dataset) -> Dataset:
-    """Too few trials to split by whole trials (one long run): cut each run into contiguous
-    pieces, each then treated as a trial that starts from rest (a compromise the report states)."""
-    from dataclasses import replace
-
-    from planner.datasets.format import Trial
-
-    trials = ds.trial_ids()
-    per = int(np.ceil(MIN_TRIALS / max(1, len(trials))))
-    new = np.empty(len(ds), dtype=object)
-    meta_trials = []
-    for tid in trials:
-        rows = np.flatnonzero(ds.trial == tid)
-        info = ds.trial_info(tid)
-        for k, piece in enumerate(np.array_split(rows, per)):
-            if piece.size:
-                new[piece] = f"{tid}#{k + 1}"
-                meta_trials.append(Trial(f"{tid}#{k + 1}", split=info.split, pattern=info.pattern, label=info.label))
-    out = ds.subset(np.arange(len(ds)))
-    out.trial = new
-    out.meta = replace(ds.meta, trials=tuple(meta_trials))
-    return out
-
-
 def prepare(ds: Dataset, robot, actuation: str) -> Prepared:
-    order = ds.trial_order()
-    ds = ds.subset(order)
-    chunked = len(ds.trial_ids()) < 3 and len(ds) >= 30
-    if chunked:
-        ds = _chunk_trials(ds)
+    ds, chunked = trial_blocks(ds)
     trials = ds.trial_ids()
-    rank = {tid: k for k, tid in enumerate(trials)}
-    trial_index = np.array([rank[str(t)] for t in ds.trial])
-    starts = np.flatnonzero(np.r_[True, trial_index[1:] != trial_index[:-1]])
-    U = np.asarray(ds.act, dtype=float)
-    N, n = U.shape
-    if actuation == "displacement":
-        rest = np.zeros(n)
-    elif actuation == "tension":
-        rest = np.clip(np.min(U, axis=0), 0.0, None)
-    else:
-        rest = np.clip(np.min(U, axis=0), 0.0, None)
-    span = np.max(np.abs(U - rest), axis=0)
-    span = np.where(span > 0, span, max(float(span.max()), 1e-9))
-    section_of = tendon_end = section_ends = None
-    n_sections = 1
-    if getattr(robot, "kind", "") == "tendon-rod" and getattr(robot, "n_tendons", 0) == n:
-        section_of = np.array([robot.tendon_section(i) for i in range(n)])
-        n_sections = int(robot.n_sections)
-        tendon_end = np.array([t.end for t in robot.tendons], dtype=float)
-        section_ends = np.array(robot.section_ends, dtype=float)
-    gravity = ds.gravity_per_sample()
-    known = gravity is not None
-    if gravity is None:
-        g_desc = np.asarray(getattr(robot, "gravity", (0.0, 0.0, 0.0)), dtype=float)
-        if np.linalg.norm(g_desc) > 0:
-            gravity, known = np.tile(g_desc, (N, 1)), True
-    has_mass = _has_mass(robot)
-    ctx = SampleContext(actuation, U, np.asarray(ds.t, float), starts, rest, span, float(getattr(robot, "length", 1.0)),
-                        section_of, n_sections, tendon_end, section_ends, gravity, known, has_mass)
+    index = trial_index(ds)
+    ctx = sample_context(ds, robot, actuation)
+    U, starts, rest, span = ctx.u, ctx.starts, ctx.rest, ctx.span
+    N = ctx.N
     # motion direction from the command sequence
     tol = HOLD_TOL * span
     d_act = motion_direction(U, starts, rest, tol)
@@ -115,18 +60,11 @@ def prepare(ds: Dataset, robot, actuation: str) -> Prepared:
     moving = np.where(step <= HOLD_TOL, "hold", np.where(direction >= 0, "loading", "unloading")).astype(object)
     moving[starts] = np.where(direction[starts] >= 0, "loading", "unloading")
     hold_runs = _hold_runs(step, starts, N)
-    prep = Prepared(ds, ctx, trial_index, trials, direction, moving, dominant, magnitude, hold_runs,
+    prep = Prepared(ds, ctx, index, trials, direction, moving, dominant, magnitude, hold_runs,
                     mount=None if ds.mount is None else np.asarray(ds.mount, dtype=object))
     prep.features = protocol_features(prep)
     prep.features["trials_cut_into_pieces"] = bool(chunked)
     return prep
-
-
-def _has_mass(robot) -> bool:
-    bb = getattr(robot, "backbone", None)
-    if bb is not None and getattr(bb, "mass_per_length", 0.0) > 0:
-        return True
-    return any(getattr(d, "mass", 0.0) > 0 for d in getattr(robot, "disks", ()))
 
 
 def _hold_runs(step: np.ndarray, starts: np.ndarray, N: int, min_len: int = 3) -> list[tuple[int, int]]:

@@ -14,9 +14,10 @@ from typing import Callable
 
 import numpy as np
 
-from planner.calibration import identifiability, kabsch
 from planner.diagnosis.context import Prepared
-from planner.diagnosis.predict import EffectModel
+from planner.fitting.identifiability import data_rows, identifiability
+from planner.fitting.predict import EffectModel
+from planner.fitting.registration import kabsch
 from robots.effects.base import Effect
 from solvers.identification import FitResult, fit
 
@@ -140,10 +141,8 @@ class Fitter:
         result = fit(residual, params, jacobian=jacobian, initial=initial, max_nfev=max_nfev, xtol=1e-8, ftol=1e-9)
         x = dict(result.params)
         n_data = int(seen.sum()) * 3
-        data_only = FitResult(result.params, result.x, result.cost, result.rmse, result.residuals[:n_data],
-                              result.jacobian[:n_data], {}, {}, result.nfev, result.status, result.message)
         try:
-            ident = identifiability(data_only, params)
+            ident = identifiability(data_rows(result, n_data), params)
         except np.linalg.LinAlgError:
             ident = {}
         self.progress(1, label)

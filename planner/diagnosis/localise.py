@@ -10,10 +10,10 @@ import math
 
 import numpy as np
 
-from planner.calibration import kabsch
 from planner.diagnosis.context import Prepared, matched_pairs
 from planner.diagnosis.fit import Fitter, Stage
-from planner.diagnosis.predict import EffectModel
+from planner.fitting.predict import EffectModel
+from planner.fitting.registration import kabsch
 from solvers.identification import Parameter, fit
 
 
@@ -118,10 +118,7 @@ def parameter_drift(fitter: Fitter, stage: Stage, max_nfev: int = 15) -> dict:
     hysteresis, between mounts at gravity, early/late at creep or drift, low/high commands at a
     nonlinearity."""
     prep = fitter.prep
-    if any(e.has_input() and e.name in ("backlash", "tendon_friction", "creep") for e in stage.effects):
-        stateless = False
-    else:
-        stateless = True
+    stateless = not any(e.has_input() and e.memory for e in stage.effects)
     rows = np.sort(np.concatenate([fitter.rows["train"], fitter.rows["val"]]))
     parts: dict[str, dict[str, np.ndarray]] = {}
     if stateless:

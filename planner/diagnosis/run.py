@@ -13,10 +13,10 @@ from planner.datasets.format import Dataset, DatasetError, read_dataset
 from planner.diagnosis.context import Prepared, check_dataset, prepare
 from planner.diagnosis.fit import Fitter, Stage, rms
 from planner.diagnosis.identify import greedy
-from planner.diagnosis.kernels import make_kernel
 from planner.diagnosis.noise import noise_floor
 from planner.diagnosis.split import split_rows, split_trials
 from planner.errors import RequestError
+from planner.fitting.kernels import make_kernel
 from robots.effects import EFFECTS, get_effect
 
 FORMAT = "crp-diagnosis/1"

@@ -20,12 +20,17 @@ class Backlash(Effect):
     summary = "dead band in each drive (play operator, optionally with rounded engagement)"
     actuations = ("displacement",)
     order = 10
+    memory = True
     rank = 50
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         wmax = max(0.2 * float(np.max(ctx.span)), 1e-6)
         return {"width": ParamSpec(0.0, 0.0, wmax, "m", doc="mean half-width of the dead band"),
                 "spread": ParamSpec(0.0, 0.0, 0.95, "1", doc="relative spread of the half-widths (rounded engagement)")}
+
+    def calibration_start(self, name: str, spec: ParamSpec) -> float:
+        """A play width starts at a tenth of its range (at zero its derivative is one-sided)."""
+        return 0.1 * float(spec.upper) if name == "width" else spec.nominal
 
     def input(self, u: np.ndarray, ctx: SampleContext, p: dict, state: ModelState) -> np.ndarray:
         w, sp = float(p["width"]), float(p["spread"])

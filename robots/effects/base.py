@@ -16,8 +16,8 @@ model with the common interface can be given it or not:
 
 Effects that depend on the load (friction, compression) read it from :class:`ModelState`: the
 tendon tensions, stretches and wrap angles of the model's last solve (a fixed point: the caller
-re-solves until it settles). The diagnosis composes them with
-:class:`planner.diagnosis.predict.EffectModel`; ``EffectModel(kernel, [Gravity(), TendonFriction()])``
+re-solves until it settles). Fitting composes them with
+:class:`planner.fitting.predict.EffectModel`; ``EffectModel(kernel, [Gravity(), TendonFriction()])``
 is the model with two effects, one list entry away from the model without them.
 """
 
@@ -105,12 +105,19 @@ class Effect:
                                          # effects in this order and breaks ties by it
     uses_state: ClassVar[bool] = False   # reads ModelState (needs a fixed-point re-solve)
     model_roles: ClassVar[tuple[str, ...]] = ()
+    memory: ClassVar[bool] = False       # the input port depends on the command history (play, lag):
+                                         # a partition of a trial's rows breaks its sequence
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         raise NotImplementedError
 
     def nominal(self, ctx: SampleContext) -> dict[str, Any]:
         return {k: spec.nominal for k, spec in self.parameters(ctx).items()}
+
+    def calibration_start(self, name: str, spec: ParamSpec) -> Any:
+        """Where a calibration starts parameter ``name`` (default: nominal, the effect switched
+        off); an effect whose derivative is one-sided or zero there starts it inside its range."""
+        return spec.nominal
 
     def applicable(self, ctx: SampleContext) -> str | None:
         """None when the effect can act on this robot/data, else the reason it cannot."""

@@ -27,11 +27,16 @@ class Creep(Effect):
     summary = "viscoelastic drift: command plus a share of its exponential lag"
     order = 40
     rank = 60
+    memory = True
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         lo, hi = _tau_bounds(ctx)
         return {"amplitude": ParamSpec(0.0, 0.0, 1.0, "1", doc="final extra response per unit of command"),
                 "tau": ParamSpec(math.sqrt(lo * hi), lo, hi, "s", doc="creep time constant")}
+
+    def calibration_start(self, name: str, spec: ParamSpec) -> float:
+        """The amplitude starts at 5 % (at zero the time constant is invisible)."""
+        return 0.05 if name == "amplitude" else spec.nominal
 
     def screen_starts(self, ctx: SampleContext) -> list[dict]:
         """tau is invisible while amplitude = 0: screening tries a few time constants."""

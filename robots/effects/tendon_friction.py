@@ -30,6 +30,7 @@ class TendonFriction(Effect):
     order = 20
     rank = 20
     uses_state = True
+    memory = True
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         return {"mu": ParamSpec(0.0, 0.0, 1.0, "1/rad", doc="capstan coefficient per radian the tendon wraps"),

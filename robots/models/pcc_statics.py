@@ -190,7 +190,9 @@ class PccStaticsModel(Model):
         self._kin_cache: dict[tuple, ca.Function] = {}
 
     # -- parameters -------------------------------------------------------------------------
-    def _tendon_stiffness_nominal(self) -> np.ndarray:
+    def tendon_stiffness_nominal(self) -> np.ndarray:
+        """Nominal tendon stiffness (N/m) per section: the mean of its tendons' (the description's
+        default where a tendon gives none); the diagnosis kernel scales it."""
         default = self.robot.effects.get("tendon_stiffness", DEFAULT_TENDON_STIFFNESS)
         per = np.array([t.stiffness if t.stiffness is not None else default for t in self.robot.tendons])
         return np.array([per[self.section_of == k].mean() if np.any(self.section_of == k) else default
@@ -198,7 +200,7 @@ class PccStaticsModel(Model):
 
     def _make_specs(self) -> dict[str, ParamSpec]:
         m, n = self.m, self.n
-        k0 = self._tendon_stiffness_nominal()
+        k0 = self.tendon_stiffness_nominal()
         lo_d, hi_d = self.robot.displacement_bounds()
         span = np.concatenate([np.abs(lo_d[np.isfinite(lo_d)]), np.abs(hi_d[np.isfinite(hi_d)])])
         zmax = max(0.01, 0.5 * float(span.max())) if span.size else 0.01

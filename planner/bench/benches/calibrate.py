@@ -90,7 +90,7 @@ class ShootingModel:
 
 
 def run(repeats: int | None = None, progress_factory=None) -> dict:
-    from planner.calibration import calibrate
+    from planner.fitting.calibrate import CalibrationOptions, calibrate
     from planner.datasets import converted, read_dataset
     from robots.description import load_robot
     from robots.models import get_model
@@ -114,14 +114,14 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     cal = None
     for _ in range(repeats):
         t0 = time.perf_counter()
-        cal = calibrate(ds, robot, "pcc-statics", effects=list(EFFECTS))
+        cal = calibrate(ds, robot, "pcc-statics", CalibrationOptions(effects=list(EFFECTS)))
         cal_times.append(time.perf_counter() - t0)
     step("calibration")
     # 2. the same physics as the baseline: no gravity, inextensible
     same = ["bending_stiffness_scale", "tendon_stiffness", "tendon_angle_offset", "zero_offset"]
     model_b = get_model("pcc-statics", robot, axial=False)
     t0 = time.perf_counter()
-    cal_b = calibrate(ds, robot, "pcc-statics", fit_names=same, model=model_b)
+    cal_b = calibrate(ds, robot, "pcc-statics", CalibrationOptions(fit_names=same), model=model_b)
     cal_b_time = time.perf_counter() - t0
     step("calibration, baseline physics")
     # 3. prediction: batched over the val split, and one sample through forward()
@@ -163,7 +163,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
             warm.append(time.perf_counter() - t0)
         # the 7 registration columns need no model solve
         jac_base.append(cold + (n_params - 7) * float(np.median(warm)))
-    from planner.calibration import MarkerPredictor
+    from planner.fitting.predict import MarkerPredictor
 
     pred = MarkerPredictor(model_b, [robot.length], train.act)
     pred(cal_b.params)

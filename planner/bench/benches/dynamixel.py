@@ -42,7 +42,7 @@ def _fig(name: str, samples, unit: str = "ms") -> dict:
 
 def robot_with_drive(directory: Path, fast_sync_read: bool = False) -> Path:
     """seed001-tdcr (displacement control) with servos 1-4 on 10 mm drums."""
-    from planner.calibration import description_to_toml
+    from planner.fitting.output import description_to_toml
     from robots.description import load_robot
 
     raw = dict(load_robot("seed001-tdcr").raw)

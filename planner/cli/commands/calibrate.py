@@ -36,7 +36,8 @@ def register(sub, common) -> None:
 
 
 def run(args) -> Output:
-    from planner.calibration import calibrate, error_table, plot_paths, write_calibrated
+    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
+    from planner.fitting.output import error_table, plot_paths, write_calibrated
     from planner.datasets.format import check_against_robot, read_dataset
     from planner.datasets.sources import resolve_data
     from robots.description import load_robot
@@ -49,15 +50,13 @@ def run(args) -> Output:
     warnings = check_against_robot(ds, robot)
     full = ds
     if args.train_stride != 1:
-        from planner.calibration import thin_train
-
         ds = ds.subset(thin_train(ds, args.train_stride))
     bar = Progress(args.max_nfev, "calibrate (least-squares evaluations)")
     try:
-        cal = calibrate(ds, robot, args.model, fit_names=fit_names, loss=args.loss, f_scale=args.f_scale,
-                        max_nfev=args.max_nfev, marker_offset=args.marker_offset,
-                        effects=[e.strip() for v in args.effect for e in v.split(",") if e.strip()],
-                        progress=lambda step, note: bar.update(step, note))
+        options = CalibrationOptions(fit_names=fit_names, loss=args.loss, f_scale=args.f_scale,
+                                     max_nfev=args.max_nfev, marker_offset=args.marker_offset,
+                                     effects=[e.strip() for v in args.effect for e in v.split(",") if e.strip()])
+        cal = calibrate(ds, robot, args.model, options, progress=lambda step, note: bar.update(step, note))
     finally:
         bar.close()
     data = cal.summary()

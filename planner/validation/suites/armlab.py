@@ -25,7 +25,7 @@ UNKNOWN_GEOMETRY = ("axial_stiffness_scale", "routing_radius_scale", "axial_scal
 
 
 def _fit_names(robot, model_name: str) -> list[str]:
-    from planner.calibration import default_fit_names, model_for
+    from planner.fitting.calibrate import default_fit_names, model_for
 
     m = model_for(robot, model_name)
     names = default_fit_names(m)
@@ -35,7 +35,7 @@ def _fit_names(robot, model_name: str) -> list[str]:
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
     if not (shared_path("data", "armlab-3cable") / "Dataset.txt").is_file():
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'armlab-3cable')}")
-    from planner.calibration import calibrate, thin_train
+    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
     from planner.datasets import converted, read_dataset
     from robots.description import load_robot
 
@@ -52,7 +52,7 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
     robot = load_robot(ds.resolve_robot())
     # nothing about this robot is published: its axial stiffness and routing radius are fitted too
     fitted = _fit_names(robot, model)
-    cal = calibrate(ds, robot, model, fit_names=fitted, max_nfev=nfev,
+    cal = calibrate(ds, robot, model, CalibrationOptions(fit_names=fitted, max_nfev=nfev),
                     progress=(lambda k, note: bar.update(k, note)) if bar else None)
     test, train = cal.errors["test"], cal.errors["train"]
     detail = {"rms_mm": test["rms_mm"], "p95_mm": test["p95_mm"], "max_mm": test["max_mm"], "n": test["n"],

@@ -39,7 +39,7 @@ def select_effects(ds, robot, model: str, nfev: int, families=CV_FAMILIES) -> tu
     """The candidate input effects with the lowest train-only CV mean tip error (mm)."""
     from dataclasses import replace
 
-    from planner.calibration import calibrate
+    from planner.fitting.calibrate import CalibrationOptions, calibrate
 
     train = ds.subset(ds.split_mask("train"))
     scores = {}
@@ -49,7 +49,7 @@ def select_effects(ds, robot, model: str, nfev: int, families=CV_FAMILIES) -> tu
             trials = tuple(replace(tr, split="val" if tr.pattern == fam else "train") for tr in train.meta.trials)
             fold = ds.subset(ds.split_mask("train"))
             fold.meta = replace(fold.meta, trials=trials)
-            cal = calibrate(fold, robot, model, max_nfev=nfev, effects=list(effects))
+            cal = calibrate(fold, robot, model, CalibrationOptions(max_nfev=nfev, effects=list(effects)))
             errs.append(cal.errors["val"]["mean_mm"])      # the left-out train family
         scores["+".join(effects) or "none"] = float(np.mean(errs))
     best = min(CANDIDATES, key=lambda e: scores["+".join(e) or "none"])
@@ -64,7 +64,7 @@ def _details(e: dict) -> dict:
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
     if not shared_path("data", "opencr-ftdcr").is_dir():
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'opencr-ftdcr')}")
-    from planner.calibration import calibrate
+    from planner.fitting.calibrate import CalibrationOptions, calibrate
     from planner.datasets import converted, read_dataset
     from robots.description import load_robot
 
@@ -79,8 +79,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
         start = bar.count if bar else 0
         effects, selection = select_effects(ds, robot, model, nfev, QUICK_FAMILIES if quick else CV_FAMILIES)
         extra.setdefault("selection", {})[v] = selection
-        cal = calibrate(ds, robot, model, max_nfev=nfev, effects=list(effects), progress=(lambda k, note: bar.update(k, f"{v} {note}"))
-                        if bar else None)
+        cal = calibrate(ds, robot, model, CalibrationOptions(max_nfev=nfev, effects=list(effects)),
+                        progress=(lambda k, note: bar.update(k, f"{v} {note}")) if bar else None)
         val, train = cal.errors["val"], cal.errors["train"]
         d = _details(val)
         if v == "v4":

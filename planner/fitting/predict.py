@@ -1,15 +1,20 @@
-"""A kernel composed with effects and a registration: predicted marker positions in the
-measurement frame, and their exact (kernel) / finite-difference (effect sequence maps) Jacobian with
-respect to every fitted parameter.
+"""Predicted marker positions in the measurement frame, with their Jacobian, for calibration and
+diagnosis alike: the model evaluated at the markers' arc lengths, then placed through the
+registration of :mod:`planner.fitting.registration` (one implementation of the marker formula and
+of the registration's Jacobian columns).
 
-Parameters, in this order: ``stiffness`` (the backbone stiffness scale per section, always fitted),
-``tendon_angle`` (optional, ``fit_angles``: the routing angle correction of each tendon; off by
-default: on the OpenCR recordings it lowers the train error but raises the held-out one),
-``reg_rotation`` (rotation vector about a closed-form Kabsch guess), ``reg_translation``,
-``reg_marker_offset`` (each marker's offset along the backbone tangent), then ``<effect>.<param>``
-for each effect. A marker at arc length s with offset o is predicted as
-``R_reg (p'(s) + R_b(s) (o + d e_z)) + t`` with p' the backbone positions after the output-port
-effects (a linear map over the stations: axial compression), p itself without them.
+* :class:`MarkerPredictor` (calibration): a model's own parameters, through the model's batch
+  fast path (``capabilities.marker_frames``) or ``forward`` per sample.
+* :class:`EffectModel` (diagnosis): a kernel (:mod:`planner.fitting.kernels`) composed with effects.
+  Parameters, in this order: ``stiffness`` (the backbone stiffness scale per section, always
+  fitted), ``tendon_angle`` (optional, ``fit_angles``: the routing angle correction of each tendon;
+  off by default: on the OpenCR recordings it lowers the train error but raises the held-out one),
+  ``reg_rotation`` (rotation vector about a closed-form Kabsch guess), ``reg_translation``,
+  ``reg_marker_offset`` (each marker's offset along the backbone tangent), then
+  ``<effect>.<param>`` for each effect. A marker at arc length s with offset o is predicted as
+  ``R_reg (p'(s) + R_b(s) (o + d e_z)) + t`` with p' the backbone positions after the output-port
+  effects (a linear map over the stations: axial compression), p itself without them. Its
+  Jacobian is exact through the kernel and by finite differences through the effects' sequence maps.
 """
 
 from __future__ import annotations
@@ -18,14 +23,38 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from planner.fitting.registration import place_markers, registration_columns, rotvec_to_matrix, through_registration
 from robots.effects.base import Effect, ModelState, SampleContext
 from solvers.identification import Parameter
 
 
-def rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
-    from planner.calibration import rotvec_to_matrix as f
+class MarkerPredictor:
+    """Backbone positions and frames at the markers' arc lengths for every sample, through the
+    model's batch fast path when its capabilities declare one (``marker_frames``)."""
 
-    return f(w)
+    def __init__(self, model, stations: list[float], U: np.ndarray):
+        self.model = model
+        self.stations = [float(s) for s in stations]
+        self.U = np.asarray(U, dtype=float)
+        self.fast = bool(model.capabilities.marker_frames)
+        self.state = None
+        self.evaluations = 0
+
+    def __call__(self, params: dict, jacobian: bool = False):
+        self.evaluations += 1
+        if self.fast:
+            P, R, dP, dR, state = self.model.marker_frames(self.U, self.stations, params, warm=self.state,
+                                                           jacobian=jacobian)
+            self.state = state
+            return P, R, dP, dR
+        P = np.empty((len(self.U), len(self.stations), 3))
+        R = np.empty((len(self.U), len(self.stations), 3, 3))
+        for i, u in enumerate(self.U):
+            shape = self.model.forward(u, params=params)
+            P[i] = shape.position_at(self.stations)
+            for j, s in enumerate(self.stations):
+                R[i, j] = shape.rotations[int(np.argmin(np.abs(shape.s - s)))]
+        return P, R, None, None
 
 
 @dataclass
@@ -155,38 +184,21 @@ class EffectModel:
         local[:, 2] += d
         Ps = Pm[:, self.marker_station]                       # (N, M, 3)
         Rs = out.R[:, self.marker_station]                    # (N, M, 3, 3)
-        body = Ps + np.einsum("nmab,mb->nma", Rs, local)
-        Y = body @ Rr.T + t
+        body, Y = place_markers(Ps, Rs, local, Rr, t)
         if not jacobian:
             return Prediction(Y, None, Pm, state_used, u)
         N, M = Y.shape[:2]
-        cols = []
 
         def through_kernel(dP: np.ndarray, dR: np.ndarray) -> np.ndarray:
             """(N, S, 3, k), (N, S, 3, 3, k) kernel derivatives -> marker derivatives (N, M, 3, k)."""
             if C is not None:
                 dP = np.einsum("nab,nbck->nack", C, dP)
-            dPs = dP[:, self.marker_station]
-            dRs = dR[:, self.marker_station]
-            db = dPs + np.einsum("nmabk,mb->nmak", dRs, local)
-            return np.einsum("ab,nmbk->nmak", Rr, db)
+            return through_registration(Rr, dP[:, self.marker_station], dR[:, self.marker_station], local)
 
-        cols.append(through_kernel(out.dP["stiffness_scale"], out.dR["stiffness_scale"]))
+        cols = [through_kernel(out.dP["stiffness_scale"], out.dR["stiffness_scale"])]
         if self.fit_angles:
             cols.append(through_kernel(out.dP["tendon_angle"], out.dR["tendon_angle"]))
-        Jr = np.empty((N, M, 3, 3))
-        w = np.asarray(x["reg_rotation"], float)
-        for k in range(3):
-            h = np.zeros(3)
-            h[k] = 1e-7
-            Jr[..., k] = (body @ (rotvec_to_matrix(w + h) @ self.R0).T - body @ (rotvec_to_matrix(w - h) @ self.R0).T) / 2e-7
-        cols.append(Jr)
-        cols.append(np.broadcast_to(np.eye(3), (N, M, 3, 3)))
-        Jd = np.zeros((N, M, 3, M))
-        frame = np.einsum("ab,nmbc->nmac", Rr, Rs)
-        for j in range(M):
-            Jd[:, j, :, j] = frame[:, j, :, 2]
-        cols.append(Jd)
+        cols += registration_columns(body, Rs, x["reg_rotation"], self.R0, Rr, [2])
         for e in self.effects:
             names = list(self.specs[e.name])
             Je = np.zeros((N, M, 3, len(names)))

@@ -19,6 +19,7 @@ import numpy as np
 
 from planner.datasets.format import Dataset
 from planner.errors import RequestError
+from planner.fitting.context import sample_context, trial_blocks
 from solvers.identification import Parameter
 
 
@@ -70,25 +71,19 @@ class InputEffects:
 
     def context(self, ds: Dataset, robot):
         """The effect library's sample context of ``ds`` (rows must be grouped by trial, in time order)."""
-        from planner.diagnosis.context import prepare
-
         if not np.array_equal(ds.trial_order(), np.arange(len(ds))):
             raise RequestError("internal: input effects need the rows grouped by trial (Dataset.trial_order)")
-        return prepare(ds, robot, self.actuation).ctx
+        return sample_context(trial_blocks(ds)[0], robot, self.actuation)
 
     def parameters(self, ctx) -> list[Parameter]:
-        """Least-squares parameters ``<effect>.<name>``; bounds from the train context. A play
-        width starts at a tenth of its range (at zero its derivative is one-sided)."""
+        """Least-squares parameters ``<effect>.<name>``; bounds from the train context, start
+        values where each effect says a calibration should start (:meth:`Effect.calibration_start`)."""
         out = []
         for e in self.effects:
             self.specs[e.name] = e.parameters(ctx)
             for k, spec in self.specs[e.name].items():
-                nominal = spec.nominal
-                if e.name == "backlash" and k == "width":
-                    nominal = 0.1 * float(spec.upper)
-                if e.name == "creep" and k == "amplitude":
-                    nominal = 0.05
-                out.append(Parameter(f"{e.name}.{k}", nominal, spec.lower, spec.upper, 1, spec.unit))
+                out.append(Parameter(f"{e.name}.{k}", e.calibration_start(k, spec), spec.lower, spec.upper, 1,
+                                     spec.unit))
         return out
 
     def keys(self) -> list[str]:

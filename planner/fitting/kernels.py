@@ -8,13 +8,13 @@ at fixed arc lengths with their derivatives with respect to the *roles* the diag
   (the command enters as q + z). Under tension control it runs in the soft-spring limit: a tendon of
   stiffness k stretched by T / k pulls with T whatever the bend (the bend changes the tension by
   k r theta, 1e-4 N for k = 0.1 N/m), so the same fast solver serves both actuation modes.
-* :class:`GenericKernel`: any model through ``forward(u, params=..., gravity=...)`` per sample and
-  finite differences (Cosserat, PRBM, pneumatic); accurate but slow, for small datasets.
+* :class:`GenericKernel`: any model through ``forward(u, params=..., gravity=...)`` per sample
+  (``gravity`` where the model's capabilities declare it; its ``stiffness_parameter`` is the
+  stiffness role) and finite differences (Cosserat, PRBM, pneumatic); accurate but slow, for small datasets.
 """
 
 from __future__ import annotations
 
-import inspect
 from dataclasses import dataclass
 
 import numpy as np
@@ -70,7 +70,7 @@ class PccKernel:
         self.stations = tuple(float(s) for s in stations)
         self.n_solver = self.model.n
         self.section_of = self.model.section_of[:self.n]                  # piece where each tendon ends
-        self.k_desc = self.model._tendon_stiffness_nominal()             # per piece
+        self.k_desc = self.model.tendon_stiffness_nominal()              # per piece
         self.k_soft = 0.1                                               # N/m, tension-control limit
         self.sl = self.model.param_slices()
         self._warm: dict = {}
@@ -196,11 +196,10 @@ class GenericKernel:
         self.n = model.n_actuators
         specs = model.parameters()
         self.specs = specs
-        self.stiff_name = next((k for k in ("bending_stiffness_scale", "bending_scale", "youngs_modulus") if k in specs), None)
+        self.stiff_name = model.stiffness_parameter if model.stiffness_parameter in specs else None
         self.m = specs[self.stiff_name].size if self.stiff_name else 1
         self.has_tendon_k = "tendon_stiffness" in specs
-        sig = inspect.signature(model.forward)
-        self.takes_gravity = "gravity" in sig.parameters
+        self.takes_gravity = model.capabilities.gravity
         self.section_of = (np.array([robot.tendon_section(i) for i in range(robot.n_tendons)])
                            if hasattr(robot, "tendon_section") and getattr(robot, "n_tendons", 0) == self.n else None)
 
