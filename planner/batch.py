@@ -109,7 +109,8 @@ def _already_done(job: dict, out_dir: Path) -> dict | None:
         return None
     if data.get("meta", {}).get("request") != job["request"]:
         return None
-    files = {k: str(out_dir / job["name"] / f"trajectory.{ext}") for k, ext in (("json", "json"), ("csv", "csv"), ("plot", "png"))}
+    files = {k: str(out_dir / job["name"] / f"trajectory.{ext}")
+             for k, ext in (("json", "json"), ("csv", "csv"), ("plot", "png"))}
     return {"name": job["name"], "status": "skipped", "checksum": data.get("checksum"), "files": files}
 
 

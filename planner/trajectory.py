@@ -90,7 +90,8 @@ class Trajectory:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> "Trajectory":
         if not isinstance(data, dict) or data.get("format") != FORMAT:
-            raise RequestError(f"trajectory: 'format' must be '{FORMAT}', got {data.get('format') if isinstance(data, dict) else data!r}")
+            got = data.get("format") if isinstance(data, dict) else data
+            raise RequestError(f"trajectory: 'format' must be '{FORMAT}', got {got!r}")
         try:
             points = data["points"]
             names = list(data["joint_names"])

@@ -13,7 +13,8 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 try:  # numpy may already be loaded, in which case only a runtime limit helps
     from threadpoolctl import threadpool_limits as _limits
 
-    if not any(_var in _os.environ and _os.environ[_var] != "1" for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")):
+    if not any(_var in _os.environ and _os.environ[_var] != "1"
+               for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS")):
         _limits(1, user_api="blas")
 except ImportError:  # pragma: no cover
     pass

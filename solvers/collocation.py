@@ -124,7 +124,8 @@ class Transcription:
         h = np.diff(self.mesh)
         return self.mesh[:-1, None] + h[:, None] * tau[None, :]
 
-    def guess(self, y_of_s: Callable[[np.ndarray], np.ndarray], z_of_s: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
+    def guess(self, y_of_s: Callable[[np.ndarray], np.ndarray],
+              z_of_s: Callable[[np.ndarray], np.ndarray]) -> np.ndarray:
         """Initial unknown vector from functions of s returning (N, ny) and (N, nz)."""
         w = np.zeros(self.size)
         s_nodes = self.node_s()
@@ -385,8 +386,8 @@ class CondensedFactor:
                 t[k] = self.Phi[k - 1] @ t[k - 1] + c[k - 1]
         x0 = sl.lu_solve(self.S_lu, R[tr.rows_bc] - self.BXI @ t[-1] - self.b["BI"] @ a[-1], check_finite=False)
         X = self.T_arr @ x0 + t                                   # (K, ny, m)
-        I = self.M @ X + a                                        # (K, mI, m)
+        XI = self.M @ X + a                                       # (K, mI, m)
         out = np.empty((tr.size, m))
         out[s.cols_X.reshape(-1)] = X.reshape(-1, m)
-        out[s.cols_I.reshape(-1)] = I.reshape(-1, m)
+        out[s.cols_I.reshape(-1)] = XI.reshape(-1, m)
         return out[:, 0] if one else out

@@ -153,7 +153,8 @@ def fit(residual: Callable[[dict], np.ndarray], parameters: list[Parameter], *,
     x0 = vec.pack(initial or {})
     candidates = [vec.to_scaled(np.clip(x0, vec.lower, vec.upper))]
     for _ in range(max(0, starts - 1)):
-        z = np.where(np.isfinite(lo_s) & np.isfinite(hi_s), rng.uniform(lo_s, hi_s), candidates[0] + rng.normal(0, 0.3, vec.size))
+        z = np.where(np.isfinite(lo_s) & np.isfinite(hi_s), rng.uniform(lo_s, hi_s),
+                     candidates[0] + rng.normal(0, 0.3, vec.size))
         candidates.append(z)
     evals = [0]
 

@@ -12,7 +12,6 @@ def bounded_least_squares(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.n
                           max_iter: int = 100) -> np.ndarray:
     A = np.asarray(A, dtype=float)
     b = np.asarray(b, dtype=float)
-    n = A.shape[1]
     lo = np.asarray(lo, dtype=float)
     hi = np.asarray(hi, dtype=float)
     # start from the clipped unconstrained solution, then iterate active sets
@@ -60,7 +59,6 @@ def equality_bounded_qp(h: np.ndarray, ref: np.ndarray, A: np.ndarray, b: np.nda
     A = np.atleast_2d(np.asarray(A, dtype=float))
     b = np.asarray(b, dtype=float).reshape(-1)
     h = np.asarray(h, dtype=float)
-    n = A.shape[1]
     x = bounded_least_squares(np.vstack([A, 1e-9 * np.diag(np.sqrt(h))]),
                               np.concatenate([b, 1e-9 * np.sqrt(h) * ref]), lo, hi)
     scale = 1.0 + float(np.max(np.abs(b))) if b.size else 1.0

@@ -360,7 +360,8 @@ class Executor:
         """Queue a command for the control loop; the Future resolves with its answer."""
         if name not in COMMANDS:
             f: Future = Future()
-            f.set_result({"ok": False, "command": name, "message": f"unknown command {name!r}; allowed: {', '.join(COMMANDS)}"})
+            f.set_result({"ok": False, "command": name,
+                          "message": f"unknown command {name!r}; allowed: {', '.join(COMMANDS)}"})
             return f
         if name == "e-stop" and self.realtime:
             # e-stop does not wait for the queue: it takes effect on the next tick at the latest
@@ -375,7 +376,8 @@ class Executor:
                 "mode": self.mode, "rate_hz": self.rate_hz,
                 "trajectory": None if pb is None else {"id": pb.envelope.get("id"), "checksum": pb.checksum,
                                                        "duration_s": pb.traj.duration, "approach_s": pb.approach_s},
-                "tau": self.tau, "progress": None if self.playback is None else min(1.0, self.tau / self.playback.duration),
+                "tau": self.tau,
+                "progress": None if self.playback is None else min(1.0, self.tau / self.playback.duration),
                 "setpoint": _clean(self.setpoint), "feedback": _clean(fb.actuators) if fb else None,
                 "tip": _clean(fb.tip) if fb is not None and fb.tip is not None else None,
                 "fault": self.fault, "tracking": self.tracking, "recovered_from_crash": self.recovered,
@@ -627,7 +629,8 @@ class Executor:
         self.hold = self.limits.clamp(np.asarray(self.setpoint, dtype=float))
         self.setpoint = self.hold.copy()
         self.fault = {"kind": kind, "message": message, "k": self.k, "tau": self.tau,
-                      "hold": _clean(self.hold), "trajectory": self.playback.envelope.get("id") if self.playback else None}
+                      "hold": _clean(self.hold),
+                      "trajectory": self.playback.envelope.get("id") if self.playback else None}
         try:
             self.adapter.stop(self.hold)
         except Exception:

@@ -103,7 +103,8 @@ class ExecutorLimits:
         if traj.robot != self.robot:
             raise Rejected("robot", f"trajectory is for robot '{traj.robot}', this executor drives '{self.robot}'")
         if traj.actuation != self.actuation:
-            raise Rejected("actuation", f"trajectory commands {traj.actuation}, this robot's motors command {self.actuation}")
+            raise Rejected("actuation",
+                           f"trajectory commands {traj.actuation}, this robot's motors command {self.actuation}")
         if list(traj.joint_names) != self.names:
             raise Rejected("joints", f"joint_names {traj.joint_names} differ from this robot's tendons {self.names}")
         q = traj.commanded
@@ -118,12 +119,15 @@ class ExecutorLimits:
         dt = np.diff(t)
         if np.any(dt <= 0):
             k = int(np.flatnonzero(dt <= 0)[0])
-            raise Rejected("time", f"time_from_start must increase: t[{k + 1}] = {t[k + 1]:.6g} s after t[{k}] = {t[k]:.6g} s")
+            raise Rejected("time",
+                           f"time_from_start must increase: t[{k + 1}] = {t[k + 1]:.6g} s after t[{k}] = {t[k]:.6g} s")
         if t[-1] > self.max_duration_s:
-            raise Rejected("duration", f"duration {t[-1]:.6g} s exceeds this executor's maximum {self.max_duration_s:g} s")
+            raise Rejected("duration",
+                           f"duration {t[-1]:.6g} s exceeds this executor's maximum {self.max_duration_s:g} s")
         if np.max(dt) > self.max_gap_s:
             k = int(np.argmax(dt))
-            raise Rejected("time", f"samples {dt[k]:.3g} s apart at t = {t[k]:.4g} s; at most {self.max_gap_s:g} s allowed")
+            raise Rejected("time",
+                           f"samples {dt[k]:.3g} s apart at t = {t[k]:.4g} s; at most {self.max_gap_s:g} s allowed")
         if not np.all(np.isfinite(q)):
             k, i = np.argwhere(~np.isfinite(q))[0]
             raise Rejected("range", f"{self.names[i]}: value {q[k, i]} at t = {t[k]:.4g} s is not finite")
@@ -135,8 +139,9 @@ class ExecutorLimits:
                 if np.any(bad):
                     k = int(np.flatnonzero(bad)[0])
                     what = "tension" if self.actuation == "tension" else "displacement"
-                    raise Rejected("range", f"{name}: {what} {q[k, i]:.6g} {self.unit} at t = {t[k]:.4g} s is {word} the "
-                                            f"allowed range [{self.lower[i]:.6g}, {self.upper[i]:.6g}] {self.unit}")
+                    raise Rejected("range", f"{name}: {what} {q[k, i]:.6g} {self.unit} at t = {t[k]:.4g} s is "
+                                            f"{word} the allowed range [{self.lower[i]:.6g}, {self.upper[i]:.6g}] "
+                                            f"{self.unit}")
         v = np.diff(q, axis=0) / dt[:, None]
         rate_unit = f"{self.unit}/s"
         for i, name in enumerate(self.names):

@@ -165,7 +165,8 @@ class ExecutorNode:
                 self.executor.reject(oversized)
                 return
             if not self.intake.submit(sample.payload.to_bytes(), self._admit):
-                self.executor.reject({"id": None, "reason": "busy", "message": "too many trajectories waiting for validation"})
+                self.executor.reject({"id": None, "reason": "busy",
+                                      "message": "too many trajectories waiting for validation"})
         except Exception:
             pass
 

@@ -33,7 +33,8 @@ class SeenIds:
                         self._ids[str(rec["id"])] = float(rec["issued_at"])
                 except (ValueError, KeyError, TypeError):
                     continue   # a torn last line after a crash
-        atomic_write_text(self.path, "".join(json.dumps({"id": i, "issued_at": t}) + "\n" for i, t in self._ids.items()))
+        atomic_write_text(self.path,
+                          "".join(json.dumps({"id": i, "issued_at": t}) + "\n" for i, t in self._ids.items()))
         self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND)
 
     def claim(self, traj_id: str, issued_at: float | None) -> bool:

@@ -288,7 +288,8 @@ def protocol(kind: str = "rich", steps: int = 6) -> list[TrialPlan]:
         if kind == "poor":
             continue
         for a, b in ((0, 1), (3, 4), (1, 2), (4, 5)):
-            plans.append(TrialPlan(f"{tag}-pair{a + 1}{b + 1}", "pair", mount, _ramp(n, [a, b], 0.8 * amp[a], steps, 3)))
+            plans.append(TrialPlan(f"{tag}-pair{a + 1}{b + 1}", "pair", mount,
+                                   _ramp(n, [a, b], 0.8 * amp[a], steps, 3)))
         for sec in (0, 1):
             plans.append(TrialPlan(f"{tag}-all{sec + 1}", "all-same", mount,
                                    _ramp(n, [3 * sec, 3 * sec + 1, 3 * sec + 2], 0.7 * amp[3 * sec], steps, 3)))
@@ -364,7 +365,8 @@ class Case:
 
 def make_truth(effects: tuple[str, ...], rng: np.random.Generator) -> Truth:
     EI = E_MOD * math.pi / 4 * R_BB ** 4
-    tr = Truth(stiffness=EI * rng.uniform(0.75, 1.35, 2), k_tendon=np.full(len(ANGLES), K_TENDON * rng.uniform(0.9, 1.1)))
+    tr = Truth(stiffness=EI * rng.uniform(0.75, 1.35, 2),
+               k_tendon=np.full(len(ANGLES), K_TENDON * rng.uniform(0.9, 1.1)))
     for e in effects:
         if e == "gravity":
             tr.mass = DISK_MASS * rng.uniform(0.8, 1.4)
@@ -379,7 +381,8 @@ def make_truth(effects: tuple[str, ...], rng: np.random.Generator) -> Truth:
         elif e == "backlash":
             tr.backlash = rng.uniform(0.35e-3, 0.6e-3) * rng.uniform(0.95, 1.05, len(ANGLES))
         elif e == "creep":
-            tr.creep = ((rng.uniform(0.06, 0.1), rng.uniform(1.5, 3.0)), (rng.uniform(0.05, 0.08), rng.uniform(8.0, 15.0)))
+            tr.creep = ((rng.uniform(0.06, 0.1), rng.uniform(1.5, 3.0)),
+                        (rng.uniform(0.05, 0.08), rng.uniform(8.0, 15.0)))
         elif e == "calibration_offset":
             common = rng.choice([-1.0, 1.0]) * rng.uniform(0.5e-3, 0.9e-3, 2)
             tr.zero = np.repeat(common, 3) + rng.normal(0, 1.5e-5, len(ANGLES))

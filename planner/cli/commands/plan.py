@@ -32,7 +32,8 @@ def register(sub, common) -> None:
     p.add_argument("--side", type=float, help="square side in m")
     p.add_argument("--points", help="polyline/spline points 'x,y;x,y;...' in m")
     p.add_argument("--duration", type=float, help="duration in s (default: the preset's, else time-optimal)")
-    p.add_argument("--model", default=DEFAULT_MODEL, help=f"mechanics model (default {DEFAULT_MODEL}); see `crp models`")
+    p.add_argument("--model", default=DEFAULT_MODEL,
+                   help=f"mechanics model (default {DEFAULT_MODEL}); see `crp models`")
     p.add_argument("--rate", type=float, default=100.0, help="trajectory sample rate in Hz (default 100)")
     p.add_argument("--waypoints", type=int, default=101, help="inverse solves along the path (default 101)")
     p.add_argument("--limit", action="append", default=[], metavar="KEY=VALUE",
@@ -106,7 +107,8 @@ def build_request(args) -> PlanRequest:
 
 
 def run_batch(args) -> Output:
-    from planner.batch import read_spec, run_batch as batch
+    from planner.batch import read_spec
+    from planner.batch import run_batch as batch
 
     if args.publish:
         raise RequestError("--publish: not with --batch (a batch writes files; publish one plan at a time)")
@@ -126,10 +128,11 @@ def run_remote_batch(args, total: int) -> Output:
 
     with Progress(total, "remote batch") as progress:
         data = remote(args.batch, args.out, args.remote, capacity=args.workers, progress=progress)
-    lines = [f"remote batch on {args.remote}: {data['done']} planned, {data['skipped']} skipped, {data['failed']} failed, "
-             f"{data['pending']} pending, {data['retries']} retries; {len(data['services_seen'])} services seen, "
-             "answers by service: " + (", ".join(f"{k} {v}" for k, v in sorted(data["jobs_by_service"].items())) or "none")
-             + f"; addressing: {data['addressing']}; index {data['index']}"]
+    by_service = ", ".join(f"{k} {v}" for k, v in sorted(data["jobs_by_service"].items())) or "none"
+    lines = [f"remote batch on {args.remote}: {data['done']} planned, {data['skipped']} skipped, "
+             f"{data['failed']} failed, {data['pending']} pending, {data['retries']} retries; "
+             f"{len(data['services_seen'])} services seen, answers by service: {by_service}; "
+             f"addressing: {data['addressing']}; index {data['index']}"]
     if data.get("error"):
         lines.append(f"  stopped: {data['error']} (rerun to resume the pending jobs)")
     lines += [f"  {r['name']}: {r['status']}" + (f" ({r['error']})" if r.get("error") else "") for r in data["results"]]
@@ -164,7 +167,8 @@ def run(args) -> Output:
     unit = "N" if traj.actuation == "tension" else "m"
     text = (f"planned {traj.robot} with model {traj.model}: {traj.duration:.2f} s, {len(traj.time)} samples\n"
             f"  actuators ({unit}): " + ", ".join(
-                f"{n} [{lo:.4g}, {hi:.4g}]" for n, lo, hi in zip(traj.joint_names, data['actuator_min'], data['actuator_max']))
+                f"{n} [{lo:.4g}, {hi:.4g}]"
+                for n, lo, hi in zip(traj.joint_names, data['actuator_min'], data['actuator_max']))
             + f"\n  wrote {', '.join(files.values())}")
     err, tol = traj.meta.get("tracking_error_max_m"), traj.meta.get("waypoints", {}).get("path_tolerance_m")
     if err is not None:
