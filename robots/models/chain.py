@@ -132,6 +132,7 @@ class SerialChain:
         self._upper = np.triu(np.ones((self.n_rev, self.n_rev), dtype=bool))
         self._lower_strict = ~self._upper
         self._kin_fun = self._build_kinematics()
+        self._element_cache: tuple | None = None    # (key of the element pairs, their index sets)
 
     def _build_kinematics(self) -> ca.Function:
         q = ca.SX.sym("q", self.n)
@@ -177,7 +178,7 @@ class SerialChain:
         between A and B ("local") need per-element terms, summed per group of elements."""
         ia, ib = elements
         key = (ia.tobytes(), ib.tobytes())
-        cache = getattr(self, "_element_cache", None)
+        cache = self._element_cache
         if cache is None or cache[0] != key:
             self._element_cache = cache = (key, _element_structure(self, ia, ib))
         st = cache[1]

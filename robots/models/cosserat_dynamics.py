@@ -307,7 +307,7 @@ class CosseratDynamics:
     def __init__(self, robot, variant: str = "cosserat", scheme: str = "bdf-alpha", alpha: float = -0.2,
                  dt: float = 0.01, damping: float | None = None, max_step: float | None = None, degree: int = 3,
                  family: str = "legendre", load_stations=(), gravity: bool = True, tol: float = 1e-9):
-        if robot.kind != "tendon-rod":
+        if not CosseratModel.applies_to(robot):
             raise ModelInputError(f"{robot.name}: Cosserat dynamics needs a tendon-rod robot, this one is '{robot.kind}'")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelInputError(f"dynamics dt is {dt!r} s, must be a positive number")

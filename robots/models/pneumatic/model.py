@@ -223,7 +223,7 @@ class PneumaticModel(Model):
         w = np.ones(3) if target.weights is None else np.asarray(target.weights, dtype=float)
         scale = hi - lo
 
-        direction = getattr(target, "direction", None)
+        direction = target.direction
         size = len(axes) + (3 if direction is not None else 0)
 
         def residual(x):
