@@ -10,6 +10,7 @@ import pytest
 from planner.errors import RequestError
 from planner.pipeline import load_for_request, planning_models
 from planner.request import PlanRequest
+from planner.service.pool import plan_job
 from robots.description import load_dict, load_robot, parse_toml, resolve
 from robots.errors import DescriptionError, ModelInputError
 from robots.models import get_model, model_class, model_names
@@ -100,6 +101,8 @@ def test_plan_refusal_is_one_line_invalid_request():
     assert proc.returncode == 2
     error = json.loads(proc.stdout)["error"]
     assert error["code"] == "invalid_request" and "cannot plan" in error["message"]
+    served = plan_job({"robot": "seed001-tdcr", "path": {"preset": "circle"}, "model": "pcc-statics"})
+    assert served["error"] == {**error, "details": {}}
 
 
 def test_crp_models_lists_capabilities():

@@ -15,14 +15,12 @@ def register(sub, common) -> None:
 def run(args) -> Output:
     from robots.models import model_class, model_names, model_summary
 
-    rows = []
+    rows, lines = [], []
     for name in model_names():
         cls = model_class(name)
         rows.append({"name": name, "summary": model_summary(name), "actuation": list(cls.actuation_modes()),
                      "kinds": list(cls.kinds), "capabilities": asdict(cls.capabilities)})
-    lines = []
-    for r in rows:
-        can = [k for k, v in r["capabilities"].items() if v]
-        lines.append(f"{r['name']:12s} {r['summary']}\n{'':12s} actuation {'/'.join(r['actuation'])}; "
-                     f"kinds {', '.join(r['kinds']) or 'any'}; can: {', '.join(can) or 'forward only'}")
+        can = ", ".join(cls.capabilities.names()) or "forward only"
+        lines.append(f"{name:12s} {model_summary(name)}\n{'':12s} actuation {'/'.join(cls.actuation_modes())}; "
+                     f"kinds {', '.join(cls.kinds) or 'any'}; can: {can}")
     return Output({"models": rows}, "\n".join(lines))

@@ -34,6 +34,7 @@ from robots.errors import ModelInputError
 from robots.models.loads import Loads, PointLoad
 from robots.models.pneumatic.laws import LawRangeError
 from robots.models.pneumatic.model import PneumaticModel
+from robots.models.so3 import skew
 from solvers.identification import Parameter, fit
 
 
@@ -202,7 +203,7 @@ def synthetic_measurement(robot: Any, pressures: Sequence[float], force: Sequenc
     if tip_angle_noise:
         w = rng.normal(0.0, tip_angle_noise, 3)
         th = np.linalg.norm(w)
-        K = np.array([[0, -w[2], w[1]], [w[2], 0, -w[0]], [-w[1], w[0], 0]])
+        K = skew(w)
         dR = np.eye(3) + (np.sin(th) / th if th > 0 else 1.0) * K + ((1 - np.cos(th)) / th**2 if th > 0 else 0.5) * K @ K
         tip_R = shape.tip_rotation @ dR
     wrench = None
