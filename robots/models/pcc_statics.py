@@ -480,14 +480,16 @@ class PccStaticsModel(Model):
         return result
 
     # -- Model interface --------------------------------------------------------------------
-    def forward(self, u, params: dict | None = None, loads=None, warm=None, **options) -> Shape:
-        if loads is not None and not getattr(loads, "empty", True):
-            raise ModelInputError("model 'pcc-statics' does not take external loads yet (gravity only)")
+    def forward(self, u, *, params: dict | None = None, loads=None, gravity=None, warm: bool = True,
+                points_per_section: int | None = None) -> Shape:
+        """Each solve starts from the straight rod (``warm`` has no effect); gravity is the fitted
+        parameter ``gravity`` (``params=``), not a forward input."""
+        self.refuse_unsupported(loads, gravity)
         u = self.check_actuation(u, what="displacement")
-        res = self.solve_batch(u[None, :], params, warm=warm)
+        res = self.solve_batch(u[None, :], params)
         b = res.bend[0]
         arcs = self.arcs(b)
-        pps = options.get("points_per_section", self.points_per_section)
+        pps = self.points_per_section if points_per_section is None else points_per_section
         shape = backbone_from_arcs(arcs, pps)
         # material arc length (of the undeformed backbone), so markers at s stay attached when the
         # sections compress
