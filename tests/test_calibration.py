@@ -9,13 +9,14 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
+from planner.datasets import Dataset, Marker, Meta, Trial, read_dataset, write_dataset
 from planner.fitting.calibrate import CalibrationOptions, calibrate, error_stats, evaluate
 from planner.fitting.output import load_calibrated, write_calibrated
-from planner.fitting.registration import kabsch, rotvec_to_matrix
-from planner.datasets import Dataset, Marker, Meta, Trial, read_dataset, write_dataset
+from planner.fitting.registration import kabsch
 from robots.description import load_robot
 from robots.models import get_model
 from robots.models.base import Model, ParamSpec, Shape
+from robots.models.so3 import rotvec_to_matrix
 from tests.conftest import crp_command
 
 TRUE = {"bending_stiffness_scale": [1.2, 0.9, 1.1], "tendon_angle_offset": np.linspace(-0.04, 0.05, 9),
@@ -185,9 +186,8 @@ def test_backlash_input_effect_is_fitted_with_the_model(tmp_path):
     """Data made with a 0.6 mm drive play on every tendon (out-and-back strokes, so the play shows
     as a loading/unloading gap): the calibration with ``effects=["backlash"]`` finds the width,
     reaches the noise, and the calibration files reproduce its predictions, rows in any order."""
-    from robots.effects import get_effect
-
     from planner.fitting.inputs import InputEffects
+    from robots.effects import get_effect
 
     robot = load_robot("opencr-ftdcr-v4")
     model = get_model("pcc-statics", robot)
@@ -226,8 +226,8 @@ def test_backlash_input_effect_is_fitted_with_the_model(tmp_path):
 
 
 def test_calibration_refuses_effects_that_need_the_model_state():
-    from planner.fitting.inputs import InputEffects
     from planner.errors import RequestError
+    from planner.fitting.inputs import InputEffects
 
     with pytest.raises(RequestError, match="tendon_friction.*crp diagnose"):
         InputEffects(["tendon_friction"], "displacement")

@@ -149,7 +149,7 @@ def check_dataset(ds: Dataset, robot, kernel) -> None:
     if ds.n_actuators != kernel.n:
         raise DatasetError(f"dataset has {ds.n_actuators} actuation columns (act_1..act_{ds.n_actuators}) but robot "
                            f"'{robot.name}' has {kernel.n} actuators")
-    length = float(getattr(robot, "length", np.inf))
+    length = float(robot.length)
     for m in ds.meta.markers:
         if m.s > length + 1e-9:
             raise DatasetError(f"meta.toml: marker '{m.name}': s = {m.s} m lies beyond the robot's length {length} m")

@@ -71,7 +71,7 @@ def screen(fitter: Fitter, stage: Stage, effect: Effect) -> tuple[float, dict]:
     """Linearised train-SSR reduction from freeing ``effect``'s parameters at the current fit, and
     the parameter values of the best linear step (a start for the refit)."""
     ctx = fitter.ctxs["train"]
-    starts = effect.screen_starts(ctx) if hasattr(effect, "screen_starts") else [{}]
+    starts = effect.screen_starts(ctx)
     effects = stage.effects + [effect]
     em = fitter.model(effects, "train")
     params = em.parameters(fitter.t0, fitter.length)

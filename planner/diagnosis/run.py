@@ -11,7 +11,7 @@ import numpy as np
 
 from planner.datasets.format import Dataset, DatasetError, read_dataset
 from planner.diagnosis.context import Prepared, check_dataset, prepare
-from planner.diagnosis.fit import Fitter, Stage, rms
+from planner.diagnosis.fit import Fitter, Stage
 from planner.diagnosis.identify import greedy
 from planner.diagnosis.noise import noise_floor
 from planner.diagnosis.split import split_rows, split_trials
@@ -60,8 +60,7 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
             raise RequestError(f"--with {e.name}: {why}")
     assignment, how = split_trials(prep)
     rows = split_rows(prep, assignment)
-    stations = sorted({float(m.s) for m in ds.meta.markers} | ({float(t.end) for t in robot_obj.tendons}
-                      if hasattr(robot_obj, "tendons") else set()) | {float(getattr(robot_obj, "length", 0.0))} - {0.0})
+    stations = sorted({float(m.s) for m in ds.meta.markers} | set(robot_obj.stations) - {0.0})
     kernel = make_kernel(robot_obj, actuation, stations, model)
     check_dataset(ds, robot_obj, kernel)
     warnings = []

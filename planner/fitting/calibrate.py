@@ -37,8 +37,8 @@ from planner.errors import RequestError
 from planner.fitting.identifiability import data_rows, identifiability
 from planner.fitting.inputs import InputEffects
 from planner.fitting.predict import MarkerPredictor
-from planner.fitting.registration import (kabsch, matrix_to_rotvec, place_markers, registration_columns,
-                                          rotvec_to_matrix, through_registration)
+from planner.fitting.registration import kabsch, place_markers, registration_columns, through_registration
+from robots.models.so3 import matrix_to_rotvec, rotvec_to_matrix
 from solvers.identification import FitResult, Parameter, fit
 
 HELD_OUT = ("val", "test")
@@ -238,7 +238,7 @@ class TrainFit:
             self.predictor.U = inputs.apply(self.input_ctx, {pp.name: pp.nominal for pp in input_parameters})
         self.offsets0 = np.array([m.offset for m in markers])            # (M, 3)
         self.R0, t0 = self._initial_registration(start, options.initial_registration)
-        length = self.length = float(getattr(robot, "length", 1.0))
+        length = self.length = float(robot.length)
         self.f_scale = 0.015 * length if options.f_scale is None else float(options.f_scale)
         self.axes = MARKER_OFFSET_AXES[options.marker_offset]
         self.parameters = [Parameter(n, start[n] if n in start else np.asarray(specs[n].nominal, float),
@@ -401,7 +401,7 @@ def thin_train(ds: Dataset, stride: int, split: str = "train") -> np.ndarray:
 def evaluate(cal: Calibration, ds: Dataset) -> dict:
     """Error tables per split (train, val, test present in the dataset): overall, per motion
     pattern and per marker."""
-    length = float(getattr(cal.robot, "length", 1.0))
+    length = float(cal.robot.length)
     pred = cal.predict(ds)
     meas = ds.positions()
     err = np.linalg.norm(pred - meas, axis=2)                  # (N, M)

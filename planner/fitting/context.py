@@ -64,7 +64,7 @@ def sample_context(ds: Dataset, robot, actuation: str) -> SampleContext:
     span = np.where(span > 0, span, max(float(span.max()), 1e-9))
     section_of = tendon_end = section_ends = None
     n_sections = 1
-    if getattr(robot, "kind", "") == "tendon-rod" and getattr(robot, "n_tendons", 0) == n:
+    if robot.drives_tendons and robot.n_tendons == n:
         section_of = np.array([robot.tendon_section(i) for i in range(n)])
         n_sections = int(robot.n_sections)
         tendon_end = np.array([t.end for t in robot.tendons], dtype=float)
@@ -72,15 +72,8 @@ def sample_context(ds: Dataset, robot, actuation: str) -> SampleContext:
     gravity = ds.gravity_per_sample()
     known = gravity is not None
     if gravity is None:
-        g_desc = np.asarray(getattr(robot, "gravity", (0.0, 0.0, 0.0)), dtype=float)
+        g_desc = np.asarray(robot.gravity, dtype=float)
         if np.linalg.norm(g_desc) > 0:
             gravity, known = np.tile(g_desc, (N, 1)), True
-    return SampleContext(actuation, U, np.asarray(ds.t, float), starts, rest, span, float(getattr(robot, "length", 1.0)),
-                         section_of, n_sections, tendon_end, section_ends, gravity, known, _has_mass(robot))
-
-
-def _has_mass(robot) -> bool:
-    bb = getattr(robot, "backbone", None)
-    if bb is not None and getattr(bb, "mass_per_length", 0.0) > 0:
-        return True
-    return any(getattr(d, "mass", 0.0) > 0 for d in getattr(robot, "disks", ()))
+    return SampleContext(actuation, U, np.asarray(ds.t, float), starts, rest, span, float(robot.length),
+                         section_of, n_sections, tendon_end, section_ends, gravity, known, robot.has_mass)

@@ -22,6 +22,7 @@ import numpy as np
 from robots.errors import ModelInputError
 
 ROLES = ("stiffness_scale", "tendon_stiffness_scale", "tendon_hardening", "gravity")
+DEFAULT_MODELS = {"pneumatic": "pneumatic"}   # robot kind -> diagnosis model (tendon robots: PccKernel)
 
 
 @dataclass
@@ -63,8 +64,7 @@ class PccKernel:
         # a section under its own weight does not bend as one arc: split long sections into
         # pieces (virtual tendons of negligible stiffness end there) when the body has mass
         if max_piece is None:
-            has_mass = robot.backbone.mass_per_length > 0 or any(d.mass > 0 for d in robot.disks)
-            max_piece = robot.length / 2.0 if has_mass else np.inf
+            max_piece = robot.length / 2.0 if robot.has_mass else np.inf
         self.solver_robot, self.piece_of = _pieces(robot, max_piece)
         self.model = model or get_model("pcc-statics", self.solver_robot)
         self.stations = tuple(float(s) for s in stations)
@@ -200,8 +200,6 @@ class GenericKernel:
         self.m = specs[self.stiff_name].size if self.stiff_name else 1
         self.has_tendon_k = "tendon_stiffness" in specs
         self.takes_gravity = model.capabilities.gravity
-        self.section_of = (np.array([robot.tendon_section(i) for i in range(robot.n_tendons)])
-                           if hasattr(robot, "tendon_section") and getattr(robot, "n_tendons", 0) == self.n else None)
 
     def role_sizes(self) -> dict[str, int]:
         sizes = {"stiffness_scale": self.m}
@@ -297,19 +295,18 @@ class GenericKernel:
 
 def make_kernel(robot, actuation: str, stations: list[float], model_name: str | None = None):
     """The kernel for a dataset: ``pcc-statics`` for tendon robots unless another model is named."""
-    from robots.models import get_model
+    from robots.models import get_model, model_class
 
-    kind = getattr(robot, "kind", "")
-    if model_name in (None, "pcc-statics") and kind == "tendon-rod" and actuation in ("displacement", "tension"):
+    if model_name in (None, "pcc-statics") and model_class("pcc-statics").applies_to(robot) and \
+            actuation in ("displacement", "tension"):
         return PccKernel(robot, actuation, stations)
     if model_name is None:
-        model_name = {"pneumatic": "pneumatic"}.get(kind)
+        model_name = DEFAULT_MODELS.get(robot.kind)
         if model_name is None:
-            raise ModelInputError(f"no default diagnosis model for robot kind {kind!r} with {actuation} actuation; "
-                                  "name one with --model")
-    options = {}
-    if model_name == "cosserat" and actuation != getattr(robot, "actuation", actuation):
-        options["actuation"] = actuation
+            raise ModelInputError(f"no default diagnosis model for robot kind {robot.kind!r} with {actuation} "
+                                  "actuation; name one with --model")
+    # a model that offers several actuations (its ``actuation`` option) is built for the dataset's
+    options = {"actuation": actuation} if len(model_class(model_name).actuation_modes()) > 1 else {}
     model = get_model(model_name, robot, **options)
     if model.actuation != actuation:
         raise ModelInputError(f"model '{model_name}' takes {model.actuation} but the dataset records {actuation}")

@@ -23,8 +23,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.fitting.registration import place_markers, registration_columns, rotvec_to_matrix, through_registration
+from planner.fitting.registration import place_markers, registration_columns, through_registration
 from robots.effects.base import Effect, ModelState, SampleContext
+from robots.models.so3 import rotvec_to_matrix
 from solvers.identification import Parameter
 
 

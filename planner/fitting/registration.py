@@ -4,35 +4,16 @@ registration itself (rotation vector about the guess, translation, marker offset
 
 A marker at arc length s with local offset ``o`` (body frame at s) is seen at
 ``R (p(s) + R_b(s) o) + t`` with ``R = rot(w) R0``; ``w`` is fitted about the Kabsch guess ``R0``.
+Rotation vectors are :mod:`robots.models.so3`'s.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
+from robots.models.so3 import rotvec_to_matrix
+
 ROTATION_STEP = 1e-7   # rad, central differences of the rotation vector (no model solve needed)
-
-
-def rotvec_to_matrix(w: np.ndarray) -> np.ndarray:
-    w = np.asarray(w, dtype=float)
-    th = float(np.linalg.norm(w))
-    K = np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
-    if th < 1e-8:
-        return np.eye(3) + K + 0.5 * K @ K
-    return np.eye(3) + math.sin(th) / th * K + (1 - math.cos(th)) / th**2 * K @ K
-
-
-def matrix_to_rotvec(R: np.ndarray) -> np.ndarray:
-    c = max(-1.0, min(1.0, (np.trace(R) - 1) / 2))
-    th = math.acos(c)
-    if th < 1e-9:
-        return np.zeros(3)
-    if abs(th - math.pi) < 1e-6:
-        w, V = np.linalg.eigh((R + R.T) / 2)
-        return V[:, np.argmax(w)] * th
-    return th / (2 * math.sin(th)) * np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]])
 
 
 def kabsch(model_pts: np.ndarray, measured: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

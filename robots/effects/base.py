@@ -119,6 +119,11 @@ class Effect:
         off); an effect whose derivative is one-sided or zero there starts it inside its range."""
         return spec.nominal
 
+    def screen_starts(self, ctx: SampleContext) -> list[dict]:
+        """Parameter values (beyond the previous stage's) the diagnosis screens the effect from; one
+        start at nominal unless a parameter is invisible there (creep's time constant)."""
+        return [{}]
+
     def applicable(self, ctx: SampleContext) -> str | None:
         """None when the effect can act on this robot/data, else the reason it cannot."""
         if ctx.actuation not in self.actuations:

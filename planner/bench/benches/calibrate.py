@@ -90,8 +90,8 @@ class ShootingModel:
 
 
 def run(repeats: int | None = None, progress_factory=None) -> dict:
-    from planner.fitting.calibrate import CalibrationOptions, calibrate
     from planner.datasets import converted, read_dataset
+    from planner.fitting.calibrate import CalibrationOptions, calibrate
     from robots.description import load_robot
     from robots.models import get_model
 

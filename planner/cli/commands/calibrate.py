@@ -36,10 +36,10 @@ def register(sub, common) -> None:
 
 
 def run(args) -> Output:
-    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
-    from planner.fitting.output import error_table, plot_paths, write_calibrated
     from planner.datasets.format import check_against_robot, read_dataset
     from planner.datasets.sources import resolve_data
+    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
+    from planner.fitting.output import error_table, plot_paths, write_calibrated
     from robots.description import load_robot
 
     ds = read_dataset(resolve_data(args.data))

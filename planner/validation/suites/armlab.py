@@ -35,8 +35,8 @@ def _fit_names(robot, model_name: str) -> list[str]:
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
     if not (shared_path("data", "armlab-3cable") / "Dataset.txt").is_file():
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'armlab-3cable')}")
-    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
     from planner.datasets import converted, read_dataset
+    from planner.fitting.calibrate import CalibrationOptions, calibrate, thin_train
     from robots.description import load_robot
 
     model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")

@@ -64,8 +64,8 @@ def _details(e: dict) -> dict:
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
     if not shared_path("data", "opencr-ftdcr").is_dir():
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'opencr-ftdcr')}")
-    from planner.fitting.calibrate import CalibrationOptions, calibrate
     from planner.datasets import converted, read_dataset
+    from planner.fitting.calibrate import CalibrationOptions, calibrate
     from robots.description import load_robot
 
     model = model or os.environ.get("CRP_CALIBRATION_MODEL", "pcc-statics")
