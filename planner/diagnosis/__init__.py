@@ -10,7 +10,8 @@ untouched test trials how far each accepted effect shrinks the gap. See ``docs/d
 Modules: :mod:`~planner.diagnosis.context` (what the commands say), :mod:`~planner.diagnosis.split`,
 :mod:`~planner.diagnosis.noise`, :mod:`~planner.diagnosis.fit` (staged fits on the split),
 :mod:`~planner.diagnosis.identify` (greedy selection), :mod:`~planner.diagnosis.localise`,
-:mod:`~planner.diagnosis.report`, :mod:`~planner.diagnosis.run`. The batched mechanics (kernels) and
+:mod:`~planner.diagnosis.verdict`, :mod:`~planner.diagnosis.report` (formats only),
+:mod:`~planner.diagnosis.run`. The batched mechanics (kernels) and
 the kernel + effects + registration predictor live in :mod:`planner.fitting`.
 """
 

@@ -83,7 +83,7 @@ def screen(fitter: Fitter, stage: Stage, effect: Effect) -> tuple[float, dict]:
         pred = em.predict(x, jacobian=True, settle=2 if em.uses_state() else 1)
         r = (pred.Y - meas)[seen].reshape(-1)
         J = pred.J[seen].reshape(-1, pred.J.shape[-1])
-        lo, hi, names, cols = [], [], [], []
+        lo, hi, names = [], [], []
         k = 0
         for p in params:
             lo_p = np.broadcast_to(np.asarray(p.lower, float), (p.size,))

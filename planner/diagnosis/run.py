@@ -1,4 +1,4 @@
-"""The whole diagnosis: detect -> localise -> identify -> report (see ``docs/diagnosis.md``)."""
+"""The whole diagnosis: detect -> identify -> verdict and localise -> report (see ``docs/diagnosis.md``)."""
 
 from __future__ import annotations
 
@@ -13,8 +13,11 @@ from planner.datasets.format import Dataset, DatasetError, read_dataset
 from planner.diagnosis.context import Prepared, check_dataset, prepare
 from planner.diagnosis.fit import Fitter, Stage
 from planner.diagnosis.identify import greedy
+from planner.diagnosis.localise import localise
 from planner.diagnosis.noise import noise_floor
+from planner.diagnosis.report import assemble
 from planner.diagnosis.split import split_rows, split_trials
+from planner.diagnosis.verdict import judge
 from planner.errors import RequestError
 from planner.fitting.kernels import make_kernel
 from robots.effects import EFFECTS, get_effect
@@ -100,9 +103,12 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
     for k, st in enumerate(stages):
         for split in ("train", "val", "test"):
             res[(k, split)] = fitter.residuals(st, split)
-    from planner.diagnosis.report import assemble
-
-    data_out = assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, declared, candidates,
-                        kernel, seconds=time.perf_counter() - t_start)
+    verdict = judge(prep, stages, res, floor, list(declared) + list(candidates), skipped)
+    final_k = len(stages) - 1
+    localization = localise(fitter, stages[0], res[(0, "val")], res[(0, "test")], drift=True)
+    remaining = localise(fitter, stages[-1], res[(final_k, "val")], res[(final_k, "test")], drift=False) \
+        if final_k > 0 else None
+    data_out = assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, declared, kernel, verdict,
+                        localization, remaining, seconds=time.perf_counter() - t_start)
     data_out["warnings"] = warnings
     return Diagnosis(data_out, prep, fitter, stages, tried, res)
