@@ -154,9 +154,7 @@ class PccKernel:
 def _pieces(robot, max_piece: float):
     """The robot with each section longer than ``max_piece`` split into equal pieces by virtual
     tendons (offset 1 mm, stiffness 1e-3 N/m, never commanded), and the section of every piece."""
-    import copy
-
-    from robots.description import load_dict
+    from robots.description.tendon_rod import with_tendons
 
     bounds = robot.section_bounds()
     extra, piece_of = [], []
@@ -168,18 +166,7 @@ def _pieces(robot, max_piece: float):
         piece_of += [k] * count
     if not extra:
         return robot, np.arange(len(bounds))
-
-    def clean(d):
-        if isinstance(d, dict):
-            return {k: clean(v) for k, v in d.items() if v is not None}
-        if isinstance(d, list):
-            return [clean(x) for x in d]
-        return d
-
-    raw = clean(copy.deepcopy(robot.to_dict()))
-    raw["tendons"] = list(raw["tendons"]) + extra
-    raw["name"] = f"{robot.name}-pieces"
-    return load_dict(raw, source=f"{robot.name} (split into pieces of <= {max_piece:.3g} m)"), np.array(piece_of)
+    return with_tendons(robot, extra, f"{robot.name}-pieces"), np.array(piece_of)
 
 
 class GenericKernel:

@@ -317,3 +317,15 @@ def _build(data: dict, ctx: Context) -> TendonRobot:
 
 KIND = KindSpec("tendon-rod", SCHEMA, _build,
                 "elastic backbone with routed tendons (or a passive rod when no tendons)")
+
+
+def with_tendons(robot: TendonRobot, tables: list[dict], name: str) -> TendonRobot:
+    """``robot`` (renamed ``name``) with the tendons ``tables`` (description entries, the schema's
+    defaults filling the rest) after its own, everything else shared: e.g. virtual tendons ending
+    inside a section to split it into pieces (the diagnosis kernel), without a round trip through
+    the description table."""
+    from dataclasses import replace
+
+    full = [{**{k: f.default for k, f in TENDON.items()}, **t} for t in tables]
+    raw = dict(robot.raw, name=name, tendons=list(robot.raw.get("tendons", [])) + full)
+    return replace(robot, name=name, raw=raw, tendons=robot.tendons + tuple(Tendon(**t) for t in full))
