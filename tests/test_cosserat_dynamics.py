@@ -118,6 +118,15 @@ def test_sorosim_release_first_half_second(shared):
 
 
 @pytest.mark.slow
+def test_release_matches_pyelastica_first_0_3_s(shared):
+    """The quick suite's cross-check: the product against PyElastica (mesh-extrapolated) on a TPU
+    release; ~1 min of explicit steps."""
+    from planner.validation.suites.sorosim_dynamics import ELASTICA_TARGET, elastica_errors
+    r = elastica_errors("tpu", 1, 0.3)
+    assert r["tip_max"] <= ELASTICA_TARGET and r["mid_max"] <= ELASTICA_TARGET
+
+
+@pytest.mark.slow
 def test_sorosim_dynamics_full(shared):
     from planner.validation.suites.sorosim_dynamics import run
     assert run()["pass"]
