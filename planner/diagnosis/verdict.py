@@ -42,7 +42,8 @@ def lack_of_fit(r_test: np.ndarray, floor: dict) -> dict:
 
 
 def coverage(prep, effects: list, skipped: dict) -> dict:
-    """What the protocol exercised and which effects it could reveal."""
+    """What the protocol exercised and which effects it could reveal; an effect that declares
+    ``protocol_problem`` (gravity: the mounts) makes a short excitation a named protocol problem."""
     feats = prep.features
     table = {}
     weak = []
@@ -57,14 +58,14 @@ def coverage(prep, effects: list, skipped: dict) -> dict:
     if feats.get("matched_pairs", 0) == 0:
         problems.append("no unloading at commands also reached while loading (loading-only protocol): "
                         "hysteresis (friction, backlash) cannot be seen")
-    gravity = table.get("gravity", {})
-    if gravity.get("excitation") is not None and gravity["excitation"] < 1.0:
-        problems.append(f"gravity: {gravity['note']}")
+    critical = {e.name for e in effects if e.protocol_problem}
+    scores = {name: v["excitation"] for name, v in table.items() if name in critical and v["excitation"] is not None}
+    problems += [f"{name}: {table[name]['note']}" for name, score in scores.items() if score < 1.0]
     if feats.get("holds", 0) == 0:
         problems.append("no holds: creep and drift show only as lag, and the noise floor comes from "
                         "replicates or residual roughness")
     poor = feats.get("matched_pairs", 0) == 0 or len(weak) >= 2 or \
-        (gravity.get("excitation") is not None and gravity["excitation"] <= 0.5 and len(weak) >= 1)
+        (any(score <= 0.5 for score in scores.values()) and len(weak) >= 1)
     rating = "poor" if poor else ("adequate" if problems or weak else "good")
     return {"rating": rating, "not_excited": weak, "problems": problems, "effects": table,
             "protocol": feats}

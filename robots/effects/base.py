@@ -107,6 +107,8 @@ class Effect:
     model_roles: ClassVar[tuple[str, ...]] = ()
     memory: ClassVar[bool] = False       # the input port depends on the command history (play, lag):
                                          # a partition of a trial's rows breaks its sequence
+    protocol_problem: ClassVar[bool] = False   # an excitation below 1 is a protocol shortfall the
+                                               # diagnosis names (it weighs in the coverage rating)
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         raise NotImplementedError

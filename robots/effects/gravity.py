@@ -21,6 +21,7 @@ class Gravity(Effect):
     order = 0
     rank = 10
     model_roles = ("gravity",)
+    protocol_problem = True       # seen only through the mounts' directions
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         if ctx.gravity_known:
