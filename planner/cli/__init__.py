@@ -27,3 +27,14 @@ def parse_floats(text: str, what: str) -> list[float]:
     except ValueError:
         raise RequestError(f"{what}: got {text!r}, expected comma-separated numbers like 1.0,2.0") from None
     return values
+
+
+def require_model(robot, model: str, what: str, option: str = "--robot") -> None:
+    """Refuse a robot the command's model does not apply to (its kind is not one of the model's)."""
+    from planner.errors import RequestError
+    from robots.models import model_class
+
+    cls = model_class(model)
+    if not cls.applies_to(robot):
+        raise RequestError(f"{option} {robot.name}: {what} needs a robot of kind {', '.join(cls.kinds)} "
+                           f"(model '{model}'), this one is '{robot.kind}'")

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.cli import Output
+from planner.cli import Output, require_model
 from planner.errors import RequestError
 from planner.progress import Progress
 from robots.description import load_robot
@@ -79,8 +79,7 @@ def run(args) -> Output:
     from robots.models.cosserat_dynamics import CosseratDynamics
 
     robot = load_robot(args.robot)
-    if robot.kind != "tendon-rod":
-        raise RequestError(f"--robot {args.robot}: dynamics needs a tendon-rod robot, this one is '{robot.kind}'")
+    require_model(robot, "cosserat", "dynamics")
     times, tensions = read_tension_csv(args.tensions, robot.tendon_names())
     dt = args.dt
     if dt is not None and not (np.isfinite(dt) and 0 < dt <= times[-1] - times[0]):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from planner.cli import Output, parse_floats
+from planner.cli import Output, parse_floats, require_model
 from planner.errors import RequestError
 from robots.description import load_robot
 from robots.models import get_model
@@ -37,8 +37,7 @@ def register(sub, common) -> None:
 
 def _build(args):
     robot = load_robot(args.robot)
-    if robot.kind != "tendon-rod":
-        raise RequestError(f"--robot {args.robot}: statics needs a tendon-rod robot, this one is '{robot.kind}'")
+    require_model(robot, "cosserat", "statics")
     loads = Loads(points=tuple(parse_load(text, robot.length) for text in args.load))
     model = get_model("cosserat", robot, variant=args.variant, actuation="tension",
                       load_stations=[pl.s for pl in loads.points], gravity=not args.no_gravity)

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from planner.cli import Output
+from planner.cli import Output, require_model
 from planner.errors import RequestError
 from planner.progress import Progress
 from robots.description import load_robot
@@ -50,8 +50,7 @@ def run(args) -> Output:
     from planner.paths import preset, preset_duration
 
     robot = load_robot(args.robot)
-    if robot.kind != "tendon-rod":
-        raise RequestError(f"--robot {args.robot}: inverse dynamics needs a tendon-rod robot, this one is '{robot.kind}'")
+    require_model(robot, "cosserat", "inverse dynamics")
     duration = args.duration if args.duration is not None else preset_duration(args.path)
     if not (np.isfinite(args.dt) and args.dt > 0):
         raise RequestError(f"--dt {args.dt}: must be a positive number of seconds")
