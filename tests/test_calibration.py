@@ -4,6 +4,7 @@ CLI reports train and held-out errors."""
 
 import json
 import subprocess
+import sys
 from dataclasses import replace
 
 import numpy as np
@@ -233,3 +234,12 @@ def test_calibration_refuses_effects_that_need_the_model_state():
         InputEffects(["tendon_friction"], "displacement")
     with pytest.raises(RequestError, match="unknown effect 'glue'"):
         InputEffects(["glue"], "displacement")
+
+
+def test_fitting_does_not_import_the_diagnosis():
+    """planner.fitting is what the diagnosis consumes, never the other way round."""
+    code = ("import sys, planner.fitting.calibrate, planner.fitting.kernels, planner.fitting.output; "
+            "print(sorted(m for m in sys.modules if m.startswith('planner.diagnosis')))")
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip() == "[]"

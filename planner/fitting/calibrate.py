@@ -221,7 +221,6 @@ class TrainFit:
         if inputs:
             train = train.subset(train.trial_order())
             self.input_ctx = inputs.context(train, robot)
-        self.train = train
         self.markers = markers = train.meta.markers
         self.meas = train.positions()                                  # (N, M, 3)
         self.seen = np.all(np.isfinite(self.meas), axis=2)              # (N, M)
