@@ -8,8 +8,10 @@ shortened; or tension in N), one per actuator in ``names`` order.
 
 from __future__ import annotations
 
+import argparse
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -36,11 +38,31 @@ class Feedback:
 
 
 class Adapter(ABC):
-    """Subclasses set ``actuation`` and ``names`` in :meth:`connect` at the latest."""
+    """Subclasses set ``actuation`` and ``names`` in :meth:`connect` at the latest.
+
+    A registered adapter (robots/adapters/__init__.py finds it) sets ``kind``, ``spec`` (its
+    ``--adapter`` form, ``name:PORT`` for one on a port) and ``example``, and may add its own
+    ``crp execute`` flags (:meth:`add_arguments`, read back in :meth:`from_args`)."""
 
     actuation: str = ""
     names: list[str] = []
     kind: str = ""
+    spec: str = ""
+    example: str = ""
+
+    @classmethod
+    def open(cls, arg: str, robot: Any, **options: Any) -> "Adapter":
+        """The adapter for ``robot`` on port ``arg`` (not connected yet)."""
+        return cls(arg, robot, **options)
+
+    @classmethod
+    def add_arguments(cls, group: argparse._ArgumentGroup) -> None:
+        """Add this adapter's own ``crp execute`` flags (prefixed with its kind) to ``group``."""
+
+    @classmethod
+    def from_args(cls, arg: str, robot: Any, args: argparse.Namespace) -> "Adapter":
+        """The adapter from ``--adapter``'s argument and the parsed ``crp execute`` flags."""
+        return cls.open(arg, robot)
 
     @abstractmethod
     def connect(self) -> Feedback:

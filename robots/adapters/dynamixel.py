@@ -56,10 +56,6 @@ class DynamixelAdapter(Adapter):
     example = "dynamixel:/dev/ttyUSB0"
 
     @classmethod
-    def open(cls, arg: str, robot: Any, **options: Any) -> "DynamixelAdapter":
-        return cls(arg, robot, **options)
-
-    @classmethod
     def add_arguments(cls, group: argparse._ArgumentGroup) -> None:
         """No options of its own: servo ids and drum radius come from the robot description
         ([drive], docs/dynamixel.md); the bus is a serial line and answers within --serial-timeout."""

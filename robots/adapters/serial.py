@@ -120,10 +120,6 @@ class SerialAdapter(Adapter):
     example = "serial:/dev/ttyACM0"
 
     @classmethod
-    def open(cls, arg: str, robot: Any, **options: Any) -> "SerialAdapter":
-        return cls(arg, robot, **options)
-
-    @classmethod
     def add_arguments(cls, group: argparse._ArgumentGroup) -> None:
         group.add_argument("--serial-timeout", type=float, default=0.05,
                            help="serial: answer timeout in s (default 0.05; the dynamixel bus uses it too)")
