@@ -146,7 +146,8 @@ def validate(data: Any, schema: dict, ctx: Context) -> dict:
         elif isinstance(spec, TableList):
             if value is _MISSING:
                 if spec.required:
-                    raise ctx.fail(name, f"missing; expected at least {max(1, spec.min_items)} [[{ctx.key(name)}]] block(s)")
+                    raise ctx.fail(name, f"missing; expected at least {max(1, spec.min_items)} "
+                                         f"[[{ctx.key(name)}]] block(s)")
                 value = []
             if not isinstance(value, list):
                 raise ctx.fail(name, "expected an array of tables ([[...]] blocks)")

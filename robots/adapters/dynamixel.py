@@ -152,7 +152,8 @@ class DynamixelAdapter(Adapter):
             param += list(int(v).to_bytes(size, "little", signed=True))
         result = self.ph.syncWriteTxOnly(self.port, address, size, param, len(param))
         if result != COMM_SUCCESS:
-            raise AdapterFault(f"{self.where}: sync write of {len(self.ids)} servos failed: {self.ph.getTxRxResult(result)}")
+            raise AdapterFault(f"{self.where}: sync write of {len(self.ids)} servos failed: "
+                               f"{self.ph.getTxRxResult(result)}")
 
     def _fast_sync_read(self) -> tuple[np.ndarray, np.ndarray]:
         """The same through FAST_SYNC_READ: one status packet for all servos (X series firmware
@@ -166,7 +167,8 @@ class DynamixelAdapter(Adapter):
         data, result, _ = self.ph.fastSyncReadRx(self.port, BROADCAST_ID, (PRESENT_LEN + 4) * n)
         if result != COMM_SUCCESS:
             raise AdapterFault(f"{self.where}: no answer to fast sync read of servos {self.ids}: "
-                               f"{self.ph.getTxRxResult(result)} (a servo unpowered, or firmware without fast sync read?)")
+                               f"{self.ph.getTxRxResult(result)} "
+                               "(a servo unpowered, or firmware without fast sync read?)")
         raw = bytes(data)
         pos, cur = np.empty(n), np.empty(n)
         step = PRESENT_LEN + 4

@@ -168,10 +168,12 @@ class SerialAdapter(Adapter):
                                    f"'{self.robot.name}' has {len(expected)} tendons")
             if tokens[3:]:
                 if list(self.names) != expected:
-                    raise AdapterFault(f"serial {self.port}: device actuators {self.names} differ from the robot's {expected}")
+                    raise AdapterFault(f"serial {self.port}: device actuators {self.names} "
+                                       f"differ from the robot's {expected}")
             self.names = expected
         if self.expected_actuation and self.actuation != self.expected_actuation:
-            raise AdapterFault(f"serial {self.port}: device commands {self.actuation}, expected {self.expected_actuation}")
+            raise AdapterFault(f"serial {self.port}: device commands {self.actuation}, "
+                               f"expected {self.expected_actuation}")
         self.link.write_line("PING")
         self._expect("PONG", max(self.timeout_s, 1.0))
         self.link.write_line("GET")
@@ -183,7 +185,8 @@ class SerialAdapter(Adapter):
         while True:
             line = self.link.read_line(max(0.0, deadline - time.monotonic()))
             if line is None:
-                raise AdapterFault(f"serial {self.port}: no {word} within {timeout_s * 1e3:.0f} ms (device not answering)")
+                raise AdapterFault(f"serial {self.port}: no {word} within {timeout_s * 1e3:.0f} ms "
+                                   "(device not answering)")
             if line.startswith("FAULT"):
                 raise AdapterFault(f"serial {self.port}: device fault: {line[5:].strip() or 'unspecified'}")
             if line.split(" ", 1)[0] == word:
@@ -230,7 +233,8 @@ class SerialAdapter(Adapter):
             if fb.seq == self._seq:
                 return fb
             if fb.seq > self._seq:
-                raise AdapterFault(f"serial {self.port}: FB {fb.seq} answers a setpoint never sent (last SET {self._seq})")
+                raise AdapterFault(f"serial {self.port}: FB {fb.seq} answers a setpoint never sent "
+                                   f"(last SET {self._seq})")
             # an older FB (answered late): skip it
 
     def stop(self, hold: np.ndarray) -> None:

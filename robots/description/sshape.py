@@ -103,7 +103,8 @@ class SShapeRobot(RobotBase):
 def _build(data: dict, ctx: Context) -> SShapeRobot:
     bb = data["backbone"]
     bctx = Context(ctx.source, ["backbone"])
-    require(bb["b"] > bb["R"], bctx, "b", f"got {bb['b']} m, must exceed R ({bb['R']} m): the hole lies on the straight line")
+    require(bb["b"] > bb["R"], bctx, "b",
+            f"got {bb['b']} m, must exceed R ({bb['R']} m): the hole lies on the straight line")
     require(bb["a"] > bb["b"], bctx, "a", f"got {bb['a']} m, must exceed b ({bb['b']} m): d = a - b > 0")
     if bb["hole_distance"] is not None:
         d = bb["a"] - bb["b"]

@@ -128,7 +128,8 @@ def _build(data: dict, ctx: Context) -> SubsegmentRobot:
                 f"got {sec['min_tension']} N, must not exceed max_tension ({sec['max_tension']} N)")
         for k, sp in enumerate(sec["springs"]):
             require(sp["wire_diameter"] < sp["coil_diameter"], Context(ctx.source, [f"sections[{i}].springs[{k}]"]),
-                    "wire_diameter", f"got {sp['wire_diameter']} m, must be below coil_diameter ({sp['coil_diameter']} m)")
+                    "wire_diameter",
+                    f"got {sp['wire_diameter']} m, must be below coil_diameter ({sp['coil_diameter']} m)")
     return SubsegmentRobot(name=data["name"], kind=data["kind"], description=data["description"],
                            source=data["source"], gravity=tuple(data["gravity"]), raw=data,
                            sections=tuple(data["sections"]), spring_material=data["spring_material"],

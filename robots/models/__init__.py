@@ -64,7 +64,8 @@ def _check_options(name: str, cls: type, options: dict) -> None:
 
     params = inspect.signature(cls.__init__).parameters
     takes_any = any(p.kind is inspect.Parameter.VAR_KEYWORD for p in params.values())
-    allowed = [n for n, p in params.items() if n not in ("self", "robot") and p.kind is not inspect.Parameter.VAR_KEYWORD]
+    allowed = [n for n, p in params.items()
+               if n not in ("self", "robot") and p.kind is not inspect.Parameter.VAR_KEYWORD]
     for key, value in options.items():
         if key not in params:
             if takes_any:

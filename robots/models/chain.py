@@ -49,7 +49,7 @@ class Kinematics:
     R: np.ndarray        # (B+1, 3, 3) body rotations, body 0 = base
     o: np.ndarray        # (B+1, 3) body origins (joint points)
     Z: np.ndarray        # (n, 3) world axis of each coordinate
-    O: np.ndarray        # (n, 3) world point on each coordinate's axis
+    Zo: np.ndarray       # (n, 3) world point on each coordinate's axis
     P: np.ndarray        # (n_points, 3) world positions of the attached points
 
 
@@ -158,17 +158,20 @@ class SerialChain:
         out = np.asarray(self._kin_fun(q)).reshape(-1)
         nb, nr = self.B + 1, self.n_rev
         i = 0
-        R = out[i:i + 9 * nb].reshape(nb, 3, 3); i += 9 * nb
-        o = out[i:i + 3 * nb].reshape(nb, 3); i += 3 * nb
-        Z = out[i:i + 3 * nr].reshape(nr, 3); i += 3 * nr
-        O = out[i:i + 3 * nr].reshape(nr, 3)
+        R = out[i:i + 9 * nb].reshape(nb, 3, 3)
+        i += 9 * nb
+        o = out[i:i + 3 * nb].reshape(nb, 3)
+        i += 3 * nb
+        Z = out[i:i + 3 * nr].reshape(nr, 3)
+        i += 3 * nr
+        Zo = out[i:i + 3 * nr].reshape(nr, 3)
         P = o[self.point_body] + np.einsum("pij,pj->pi", R[self.point_body], self.point_local)
-        return Kinematics(R, o, Z, O, P)
+        return Kinematics(R, o, Z, Zo, P)
 
     def point_jacobian(self, kin: Kinematics, point: int) -> np.ndarray:
         """d p / d q (3, n) of attached point ``point``."""
         mask = self.rev_body <= self.point_body[point]
-        return (cross(kin.Z, kin.P[point][None, :] - kin.O) * mask[:, None]).T @ self.C.T
+        return (cross(kin.Z, kin.P[point][None, :] - kin.Zo) * mask[:, None]).T @ self.C.T
 
     def _element_hessian(self, kin: Kinematics, elements, ell, u, T, dTdl) -> tuple[np.ndarray, np.ndarray]:
         """sum_e T_e d^2 l_e / dtheta^2 + dT_e/dl_e g_e g_e^T for elements from a (body A) to b
@@ -182,7 +185,7 @@ class SerialChain:
         if cache is None or cache[0] != key:
             self._element_cache = cache = (key, _element_structure(self, ia, ib))
         st = cache[1]
-        P, Z, O = kin.P, kin.Z, kin.O
+        P, Z, Zo = kin.P, kin.Z, kin.Zo
         d = P[ib] - P[ia]
         w = T / ell
         c = dTdl - w
@@ -196,22 +199,22 @@ class SerialChain:
         Y = np.einsum("kab,kb->ka", Ns, Z) @ Z.T                 # Y[i, k] = (N_i z_i) . z_k
         H = c1s[self._max_index] * (Z @ Z.T) - np.where(self._upper, Y.T, Y)
         g = np.zeros((ell.size, self.n_rev))
-        for f, l, els in st["groups"]:
-            y = cross(Z[None, f:l], P[ib[els]][:, None, :] - O[None, f:l])   # (e, k, 3): d h_b / d theta_k
+        for lo, hi, els in st["groups"]:
+            y = cross(Z[None, lo:hi], P[ib[els]][:, None, :] - Zo[None, lo:hi])  # (e, k, 3): d h_b / d theta_k
             gp = np.einsum("ekx,ex->ek", y, u[els])
-            g[els, f:l] = gp
-            H[f:l, f:l] += np.einsum("e,ekx,elx->kl", w[els], y, y) + np.einsum("e,ek,el->kl", c[els], gp, gp)
-            if f > 0:                                           # proximal x local
+            g[els, lo:hi] = gp
+            H[lo:hi, lo:hi] += np.einsum("e,ekx,elx->kl", w[els], y, y) + np.einsum("e,ek,el->kl", c[els], gp, gp)
+            if lo > 0:                                          # proximal x local
                 V = np.einsum("e,ekx->kx", w[els], cross(d[els][:, None, :], y))
-                Bk = Z[:f] @ V.T
-                H[:f, f:l] += Bk
-                H[f:l, :f] += Bk.T
+                Bk = Z[:lo] @ V.T
+                H[:lo, lo:hi] += Bk
+                H[lo:hi, :lo] += Bk.T
         return H, g
 
     def evaluate(self, q: np.ndarray, stiffness: np.ndarray, loads: ChainLoads, jacobian: bool = True,
                  kin: Kinematics | None = None) -> ChainState:
         kin = kin or self.kinematics(q)
-        P, Z, O = kin.P, kin.Z, kin.O
+        P, Z, Zo = kin.P, kin.Z, kin.Zo
         F = np.array(loads.point_forces, dtype=float, copy=True)
         g = ell = T = D = dTdl = None
         if loads.elements is not None and len(loads.elements[0]):
@@ -233,7 +236,7 @@ class SerialChain:
         Fd, Md = _suffix_sum(Fb), _suffix_sum(Mb)
         cb = self.rev_body
         Fi = Fd[cb]
-        Q = np.einsum("ix,ix->i", Z, Md[cb] - cross(O, Fi))
+        Q = np.einsum("ix,ix->i", Z, Md[cb] - cross(Zo, Fi))
         Q = Q if self._identity_map else self._Cs @ Q
         if loads.generalized_forces is not None:
             Q = Q + loads.generalized_forces
@@ -244,13 +247,13 @@ class SerialChain:
             ia, ib = loads.elements
             mb = cb[None, :] <= bodies[ib][:, None]
             ma = cb[None, :] <= bodies[ia][:, None]
-            D = (cross(Z[None], P[ib][:, None, :] - O[None]) * mb[..., None]
-                 - cross(Z[None], P[ia][:, None, :] - O[None]) * ma[..., None])
+            D = (cross(Z[None], P[ib][:, None, :] - Zo[None]) * mb[..., None]
+                 - cross(Z[None], P[ia][:, None, :] - Zo[None]) * ma[..., None])
             g = np.einsum("enx,ex->en", D, u)        # d length / d theta_rev
         Ab = np.zeros((nb, 3, 3))
         np.add.at(Ab, bodies, P[:, :, None] * F[:, None, :])
         Ad = _suffix_sum(Ab)
-        S = Ad[cb] - O[:, :, None] * Fi[:, None, :]          # sum over distal points of (p - o) F^T
+        S = Ad[cb] - Zo[:, :, None] * Fi[:, None, :]         # sum over distal points of (p - o) F^T
         trS = np.einsum("iaa->i", S)
         V = np.einsum("kab,kb->ka", S, Z)
         U = Z @ V.T                                            # U[i, k] = z_i . S_k z_k
@@ -304,7 +307,7 @@ def is_stable(state: ChainState) -> bool:
 
 def _element_structure(chain: "SerialChain", ia: np.ndarray, ib: np.ndarray) -> dict:
     """Index sets of the two-point elements, built once: each element's "local" revolutes (those
-    between its two bodies, which move b but not a) form a contiguous range [f, l) of revolute
+    between its two bodies, which move b but not a) form a contiguous range [lo, hi) of revolute
     indices; elements are grouped by range (all tendon segments of one subsegment share it)."""
     A, B = chain.point_body[ia], chain.point_body[ib]
     if np.any(A > B):
@@ -312,10 +315,10 @@ def _element_structure(chain: "SerialChain", ia: np.ndarray, ib: np.ndarray) -> 
     first = np.searchsorted(chain.rev_body, A, side="right")      # revolutes with body <= A precede
     last = np.searchsorted(chain.rev_body, B, side="right")
     groups: dict[tuple[int, int], list[int]] = {}
-    for e, (f, l) in enumerate(zip(first, last)):
-        if l > f:
-            groups.setdefault((int(f), int(l)), []).append(e)
-    return {"A": A, "groups": [(f, l, np.array(els, dtype=int)) for (f, l), els in sorted(groups.items())]}
+    for e, (lo, hi) in enumerate(zip(first, last)):
+        if hi > lo:
+            groups.setdefault((int(lo), int(hi)), []).append(e)
+    return {"A": A, "groups": [(lo, hi, np.array(els, dtype=int)) for (lo, hi), els in sorted(groups.items())]}
 
 
 @dataclass

@@ -228,12 +228,12 @@ class DynamicRodProblem(RodProblem):
 
     def dynamic_nominal(self, p: np.ndarray, damping: float) -> np.ndarray:
         """Fill the dynamics-only blocks that do not change over a simulation."""
-        P, bb, robot = self.P, self.robot.backbone, self.robot
+        P, bb = self.P, self.robot.backbone
         mu = bb.youngs_modulus * damping
-        A, I, J = bb.area, bb.second_moment, bb.polar_moment
-        p[P["rhoJ"]] = np.tile([bb.density * I, bb.density * I, bb.density * J], self.n_sec)
+        A, Ib, J = bb.area, bb.second_moment, bb.polar_moment
+        p[P["rhoJ"]] = np.tile([bb.density * Ib, bb.density * Ib, bb.density * J], self.n_sec)
         p[P["Bse"]] = np.tile([mu * A, mu * A, 3 * mu * A], self.n_sec)
-        p[P["Bbt"]] = np.tile([mu * I, mu * I, mu * J], self.n_sec)
+        p[P["Bbt"]] = np.tile([mu * Ib, mu * Ib, mu * J], self.n_sec)
         dJ = []
         for d in self.disks:
             r = d.radius or 0.0
@@ -308,7 +308,8 @@ class CosseratDynamics:
                  dt: float = 0.01, damping: float | None = None, max_step: float | None = None, degree: int = 3,
                  family: str = "legendre", load_stations=(), gravity: bool = True, tol: float = 1e-9):
         if not CosseratModel.applies_to(robot):
-            raise ModelInputError(f"{robot.name}: Cosserat dynamics needs a tendon-rod robot, this one is '{robot.kind}'")
+            raise ModelInputError(f"{robot.name}: Cosserat dynamics needs a tendon-rod robot, "
+                                  f"this one is '{robot.kind}'")
         if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0):
             raise ModelInputError(f"dynamics dt is {dt!r} s, must be a positive number")
         damping = robot.backbone.damping if damping is None else float(damping)
@@ -446,7 +447,6 @@ class CosseratDynamics:
             p[self.problem.P["act"]] = tensions
         self._fill_history(p, state)
         newton = self.problem.newton
-        ev0 = newton.evaluations
         res = newton.solve(self._predict(state), p, tol=tol, factor=state.lu)
         if not res.converged:
             res = newton.solve(state.w, p, tol=tol)
@@ -696,7 +696,8 @@ class CosseratDynamics:
         f = ca.Function("f", [y, z, s, qsym], [eq.f(y, z, s, qsym)])
         gexpr = eq.g(y, z, s, qsym)
         gfun = ca.Function("g", [y, z, s, qsym], [gexpr, ca.jacobian(gexpr, z)])
-        jumps = [None] + [ca.Function("jump", [y, prob.p_sym], [prob._jump(prob.p_sym, k, y)]) for k in range(1, prob.K)]
+        jumps = [None] + [ca.Function("jump", [y, prob.p_sym], [prob._jump(prob.p_sym, k, y)])
+                          for k in range(1, prob.K)]
         y0s, yLs = ca.SX.sym("y0", ny), ca.SX.sym("yL", ny)
         bcfun = ca.Function("bc", [y0s, yLs, prob.p_sym], [prob._bc(prob.p_sym, y0s, yLs)])
         hist = p[prob.P["hist"]].reshape(prob.K, d, nx)
@@ -724,7 +725,8 @@ class CosseratDynamics:
         sp = ShootingProblem(
             mesh=prob.mesh,
             f=lambda yy, zz, ss, k: np.array(f(yy, zz, ss, qq(ss, k))).reshape(-1),
-            g=lambda yy, zz, ss, k: (lambda r, J: (np.array(r).reshape(-1), np.array(J.full())))(*gfun(yy, zz, ss, qq(ss, k))),
+            g=lambda yy, zz, ss, k: (lambda r, J: (np.array(r).reshape(-1), np.array(J.full())))(
+                *gfun(yy, zz, ss, qq(ss, k))),
             jump=lambda k, yy: np.array(jumps[k](yy, p)).reshape(-1),
             bc=lambda a, b: np.array(bcfun(a, b, p)).reshape(-1),
             y0=y0, free=free, rows=rows, z0=z0)

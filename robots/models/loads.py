@@ -7,7 +7,7 @@ models take it from the robot description (and calibration may scale it).
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -39,13 +39,15 @@ class Loads:
         prefix = f"{where}: " if where else ""
         for i, p in enumerate(self.points):
             if not np.isfinite(p.s) or not 0.0 <= p.s <= length + 1e-12:
-                raise ModelInputError(f"{prefix}point load {i + 1} at s = {p.s} m is outside the body [0, {length:g}] m")
+                raise ModelInputError(f"{prefix}point load {i + 1} at s = {p.s} m "
+                                      f"is outside the body [0, {length:g}] m")
             if not np.all(np.isfinite(np.r_[p.force, p.moment])):
                 raise ModelInputError(f"{prefix}point load {i + 1} has a non-finite component")
         for i, d in enumerate(self.distributed):
             s1 = length if d.s1 is None else d.s1
             if not (0.0 <= d.s0 < s1 <= length + 1e-12):
-                raise ModelInputError(f"{prefix}distributed load {i + 1} on [{d.s0}, {s1}] m must lie within [0, {length:g}] m")
+                raise ModelInputError(f"{prefix}distributed load {i + 1} on [{d.s0}, {s1}] m "
+                                      f"must lie within [0, {length:g}] m")
             if not np.all(np.isfinite(np.r_[d.force, d.moment])):
                 raise ModelInputError(f"{prefix}distributed load {i + 1} has a non-finite component")
         return self

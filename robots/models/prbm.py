@@ -32,8 +32,17 @@ import numpy as np
 
 from robots.errors import ModelInputError
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
-from robots.models.chain import (ChainLoads, Kinematics, NewtonOutcome, SerialChain, WarmChainModel, damped_newton,
-                                 is_stable, stable_outcome, tension_inverse)
+from robots.models.chain import (
+    ChainLoads,
+    Kinematics,
+    NewtonOutcome,
+    SerialChain,
+    WarmChainModel,
+    damped_newton,
+    is_stable,
+    stable_outcome,
+    tension_inverse,
+)
 from robots.models.loads import Loads
 from solvers.errors import SolverError
 
@@ -233,7 +242,8 @@ class PRBModel(WarmChainModel):
 
     def parameters(self) -> dict[str, ParamSpec]:
         return {
-            "bending_scale": ParamSpec(1.0, 0.05, 20.0, "", self.robot.n_sections, "multiplies EI and GJ of each section"),
+            "bending_scale": ParamSpec(1.0, 0.05, 20.0, "", self.robot.n_sections,
+                                       "multiplies EI and GJ of each section"),
             "gravity_scale": ParamSpec(1.0, 0.0, 5.0, "", 1, "scales rod and disk weight"),
         }
 
@@ -241,7 +251,8 @@ class PRBModel(WarmChainModel):
         params = dict(params or {})
         unknown = set(params) - set(self.parameters())
         if unknown:
-            raise ModelInputError(f"prbm: unknown parameter '{sorted(unknown)[0]}'; allowed: {', '.join(self.parameters())}")
+            raise ModelInputError(f"prbm: unknown parameter '{sorted(unknown)[0]}'; "
+                                  f"allowed: {', '.join(self.parameters())}")
         scale = np.broadcast_to(np.asarray(params.get("bending_scale", 1.0), dtype=float), (self.robot.n_sections,))
         if np.any(scale <= 0):
             raise ModelInputError(f"prbm: bending_scale must be > 0, got {scale.tolist()}")

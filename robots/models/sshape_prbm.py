@@ -31,8 +31,8 @@ from scipy.optimize import brentq
 
 from robots.errors import ModelInputError
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
-from robots.models.loads import Loads
 from robots.models.chain import ChainLoads, SerialChain, WarmChainModel, damped_newton, tension_inverse
+from robots.models.loads import Loads
 from solvers.errors import SolverError
 from solvers.identification import FitResult, Parameter, fit
 
@@ -171,7 +171,8 @@ class SShapePRBModel(WarmChainModel):
                         F[self.station_point[i]] += np.asarray(dl.force) * (hi - lo)
                         M[i] += np.asarray(dl.moment) * (hi - lo)
         tension = np.asarray(u, dtype=float)
-        return ChainLoads(F, M, self.elements, lambda ell, d, P, jac=True: (tension[self.element_tendon], np.zeros_like(ell)))
+        return ChainLoads(F, M, self.elements,
+                          lambda ell, d, P, jac=True: (tension[self.element_tendon], np.zeros_like(ell)))
 
     def _equilibrium(self, u, loads=None, params=None, guess=None, warm: bool = True):
         u = self.check_actuation(u, what="tension")
@@ -191,7 +192,8 @@ class SShapePRBModel(WarmChainModel):
 
     def _solve(self, u, **options):
         u, K, out = self._equilibrium(u, **_kw(options))
-        st = out.state if out.state.J is not None else self.chain.evaluate(out.q, K, self._loads(u, options.get("loads")), True)
+        st = (out.state if out.state.J is not None
+              else self.chain.evaluate(out.q, K, self._loads(u, options.get("loads")), True))
         tip = self.station_point[-1]
         dq = -np.linalg.solve(st.J, st.grad_length.T @ self._gain)
         return out, st.kin.P[tip], self.chain.point_jacobian(st.kin, tip) @ dq

@@ -29,8 +29,8 @@ import numpy as np
 from robots.description.subsegment import spring_axial_stiffness, spring_bending_stiffness
 from robots.errors import ModelInputError
 from robots.models.base import Capabilities, InverseResult, ParamSpec, Shape, TipTarget
-from robots.models.loads import Loads
 from robots.models.chain import ChainLoads, SerialChain, WarmChainModel, damped_newton, stable_outcome, tension_inverse
+from robots.models.loads import Loads
 from solvers.errors import SolverError
 
 SLIDING = ("pull", "release", "none")
@@ -222,7 +222,8 @@ class SubsegmentModel(WarmChainModel):
     def parameters(self) -> dict[str, ParamSpec]:
         return {
             "friction_coefficient": ParamSpec(self.mu, 0.0, 1.0, "", 1, "capstan mu of the routing channels"),
-            "spring_scale": ParamSpec(1.0, 0.1, 10.0, "", len(self.robot.sections), "multiplies spring stiffness per section"),
+            "spring_scale": ParamSpec(1.0, 0.1, 10.0, "", len(self.robot.sections),
+                                      "multiplies spring stiffness per section"),
             "gravity_scale": ParamSpec(1.0, 0.0, 5.0, "", 1, "scales every weight"),
         }
 
@@ -230,11 +231,13 @@ class SubsegmentModel(WarmChainModel):
         params = dict(params or {})
         unknown = set(params) - set(self.parameters())
         if unknown:
-            raise ModelInputError(f"subsegment: unknown parameter '{sorted(unknown)[0]}'; allowed: {', '.join(self.parameters())}")
+            raise ModelInputError(f"subsegment: unknown parameter '{sorted(unknown)[0]}'; "
+                                  f"allowed: {', '.join(self.parameters())}")
         mu = float(params.get("friction_coefficient", self.mu))
         scale = np.broadcast_to(np.asarray(params.get("spring_scale", 1.0), float), (len(self.robot.sections),))
         if mu < 0 or np.any(scale <= 0):
-            raise ModelInputError(f"subsegment: friction_coefficient must be >= 0 and spring_scale > 0, got {mu}, {scale.tolist()}")
+            raise ModelInputError("subsegment: friction_coefficient must be >= 0 and spring_scale > 0, "
+                                  f"got {mu}, {scale.tolist()}")
         return mu, scale, float(params.get("gravity_scale", 1.0))
 
     def _gravity(self, gravity) -> np.ndarray:
@@ -418,7 +421,8 @@ class SubsegmentModel(WarmChainModel):
         """Theta_j: angle between the disk normals at the base and the tip of each section."""
         R = self.rotations_of(q)
         ends = np.cumsum([0] + [sec["subsegments"] for sec in self.robot.sections])
-        return np.array([math.acos(float(np.clip(R[a][:, 2] @ R[b][:, 2], -1, 1))) for a, b in zip(ends[:-1], ends[1:])])
+        return np.array([math.acos(float(np.clip(R[a][:, 2] @ R[b][:, 2], -1, 1)))
+                         for a, b in zip(ends[:-1], ends[1:])])
 
     def tendon_displacements_of(self, q: np.ndarray) -> np.ndarray:
         """Tendon shortening (m, + = pulled in) of a configuration: rest length minus the length
@@ -509,7 +513,8 @@ def equivalent_rod_description(robot, name: str | None = None) -> dict:
     """A ``tendon-rod`` description with the same length, disks, tendons and small-angle bending
     stiffness (EI = k_joint * l) as a seed-004 robot whose subsegments are all alike: the PRB and
     Cosserat models of 'the same stiffness' for validation. Raises when the stiffness varies."""
-    ks = [robot.joint_bending_stiffness(j, i) for j, sec in enumerate(robot.sections) for i in range(sec["subsegments"])]
+    ks = [robot.joint_bending_stiffness(j, i)
+          for j, sec in enumerate(robot.sections) for i in range(sec["subsegments"])]
     ls = [sec["subsegment_length"] for sec in robot.sections for _ in range(sec["subsegments"])]
     EI = np.array(ks) * np.array(ls)
     if np.ptp(EI) > 1e-9 * EI.max():

@@ -69,7 +69,8 @@ class Measurement:
         self.marker_s = np.asarray(self.marker_s, dtype=float).reshape(-1)
         self.markers = np.asarray(self.markers, dtype=float).reshape(-1, 3)
         if self.markers.shape[0] != self.marker_s.size:
-            raise ModelInputError(f"{self.markers.shape[0]} marker positions for {self.marker_s.size} marker arc lengths")
+            raise ModelInputError(f"{self.markers.shape[0]} marker positions "
+                                  f"for {self.marker_s.size} marker arc lengths")
         if not self.noise > 0:
             raise ModelInputError(f"marker noise is {self.noise}, must be > 0 m")
 
@@ -204,7 +205,8 @@ def synthetic_measurement(robot: Any, pressures: Sequence[float], force: Sequenc
         w = rng.normal(0.0, tip_angle_noise, 3)
         th = np.linalg.norm(w)
         K = skew(w)
-        dR = np.eye(3) + (np.sin(th) / th if th > 0 else 1.0) * K + ((1 - np.cos(th)) / th**2 if th > 0 else 0.5) * K @ K
+        dR = (np.eye(3) + (np.sin(th) / th if th > 0 else 1.0) * K
+              + ((1 - np.cos(th)) / th**2 if th > 0 else 0.5) * K @ K)
         tip_R = shape.tip_rotation @ dR
     wrench = None
     if wrench_noise:

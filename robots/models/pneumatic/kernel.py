@@ -24,8 +24,8 @@ nothing more. Loads given in the base frame (weight, a force from a fixed indent
 orientations, which a tip-to-base recursion only knows relative to the tip; the tip orientation is
 then an unknown rotation vector ``omega``: every base-frame load is expressed through
 ``R(omega)`` and the recursion returns ``g(omega)`` (the rotation vector of the mismatch), which
-vanishes when the chained section rotations bring the base back to the identity. :class:`Kernel` solves g = 0 by Newton's method
-with the exact 3x3 Jacobian (CasADi AD); the chain from the base then gives the shape.
+vanishes when the chained section rotations bring the base back to the identity. :class:`Kernel` solves
+g = 0 by Newton's method with the exact 3x3 Jacobian (CasADi AD); the chain from the base then gives the shape.
 
 The paper writes beta in the denominator of eq. (22); the form factor multiplies the shear
 compliance (shear strain = beta F / (A G)), which is what is implemented.

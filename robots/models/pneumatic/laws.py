@@ -80,7 +80,9 @@ class ChamberLaw:
     # -- structure -----------------------------------------------------------------------
     @property
     def energy(self) -> str:
-        return "hooke" if self.name == "hooke" else self.name.split("-")[0] if self.name.startswith("gent") else "neo-hookean"
+        if self.name == "hooke":
+            return "hooke"
+        return self.name.split("-")[0] if self.name.startswith("gent") else "neo-hookean"
 
     @property
     def constraint(self) -> str:
@@ -223,11 +225,13 @@ def _domain(law: ChamberLaw) -> tuple[float, float]:
     if law.name in ("hooke", "neo-hookean-uni", "neo-hookean-nr"):
         return (0.0, math.inf)
     if law.name == "gent-uni":
-        # I1 - 3 = l^2 + 2/l - 3 < J_m on both sides of l = 1
-        g = lambda l: l**2 + 2.0 / l - 3.0 - law.jm
+        # I1 - 3 = lam^2 + 2/lam - 3 < J_m on both sides of lam = 1
+        def g(lam):
+            return lam**2 + 2.0 / lam - 3.0 - law.jm
         return (brentq(g, 1e-9, 1.0), brentq(g, 1.0, 1e3))
     if law.name == "gent-nr":
-        g = lambda l: (l - 1.0 / l) ** 2 - law.jm
+        def g(lam):
+            return (lam - 1.0 / lam) ** 2 - law.jm
         return (brentq(g, 1e-9, 1.0), brentq(g, 1.0, 1e3))
     # INF: lambda < 1/cos(gamma) keeps l2 real; Gent also needs I1 - 3 < J_m
     C = math.cos(law.gamma)
@@ -235,9 +239,9 @@ def _domain(law: ChamberLaw) -> tuple[float, float]:
     if law.energy == "gent":
         S2 = math.sin(law.gamma) ** 2
 
-        def g(l):
-            h = 1.0 - l**2 * C**2
-            return l**2 + h / S2 + S2 / (l**2 * h) - 3.0 - law.jm
+        def g(lam):
+            h = 1.0 - lam**2 * C**2
+            return lam**2 + h / S2 + S2 / (lam**2 * h) - 3.0 - law.jm
         top = hi * (1 - 1e-12) if math.isfinite(hi) else 1e3
         hi = brentq(g, 1.0, top) if g(top) > 0 else hi
         return (brentq(g, 1e-9, 1.0), hi)
@@ -259,7 +263,7 @@ def _threshold(law: ChamberLaw) -> tuple[float, float]:
         return (math.inf, hi)
     k = int(neg[0])
     a = 1.0 if k == 0 else float(grid[k - 1])
-    lam_star = brentq(lambda l: float(law.dphi(l)), a, float(grid[k]), xtol=1e-14)
+    lam_star = brentq(lambda lam: float(law.dphi(lam)), a, float(grid[k]), xtol=1e-14)
     return (float(law.phi(lam_star)), float(lam_star))
 
 

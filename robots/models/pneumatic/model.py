@@ -130,8 +130,8 @@ class PneumaticModel(Model):
             s, f = float(item[0]), np.asarray(item[1], dtype=float)
             mom = np.asarray(item[2], dtype=float) if len(item) > 2 else np.zeros(3)
             if not (0.0 <= s <= L + 1e-12) or not (np.all(np.isfinite(f)) and np.all(np.isfinite(mom))):
-                raise ModelInputError(f"{self.robot.name}: local load {i + 1} at s = {s} m must lie within [0, {L:g}] m "
-                                      "and be finite")
+                raise ModelInputError(f"{self.robot.name}: local load {i + 1} at s = {s} m "
+                                      f"must lie within [0, {L:g}] m and be finite")
             PL.append([s, *f, *mom])
         return PB, PL, DB
 

@@ -42,7 +42,8 @@ class SectionConstants:
     def actuation_moment(self, pressures: np.ndarray) -> np.ndarray:
         """Local bending moment d x F of the chamber end-cap forces (N m), eq. M_i = d x sum F_i."""
         f = self.lumen_area * np.asarray(pressures, dtype=float)
-        return np.array([np.sum(f * self.radii * np.sin(self.angles)), -np.sum(f * self.radii * np.cos(self.angles)), 0.0])
+        return np.array([np.sum(f * self.radii * np.sin(self.angles)),
+                         -np.sum(f * self.radii * np.cos(self.angles)), 0.0])
 
 
 def section_constants(robot) -> SectionConstants:
