@@ -198,5 +198,6 @@ def robot_toml(length: float, routing_radius: float, angles: list[float]) -> str
         ]
     n_disks = 10
     for j in range(1, n_disks + 1):
-        lines += ["", "[[disks]]", f"s = {length * j / n_disks!r}", "mass = 0.002   # kg; assumed: 20 g of disks", "radius = 0.01"]
+        lines += ["", "[[disks]]", f"s = {length * j / n_disks!r}", "mass = 0.002   # kg; assumed: 20 g of disks",
+                  "radius = 0.01"]
     return "\n".join(lines) + "\n"

@@ -165,7 +165,10 @@ class Dataset:
 
     def subset(self, mask: np.ndarray) -> "Dataset":
         mask = np.asarray(mask)
-        pick = (lambda a: None if a is None else a[mask])
+
+        def pick(a):
+            return None if a is None else a[mask]
+
         kept = set(str(t) for t in self.trial[mask])
         meta = replace(self.meta, trials=tuple(tr for tr in self.meta.trials if tr.id in kept))
         return Dataset(meta, self.sample[mask], self.trial[mask], self.t[mask], self.act[mask],
@@ -200,7 +203,8 @@ class Dataset:
         if self.path is not None and (robot.endswith(".toml") or (self.path / robot).is_file()):
             candidate = self.path / robot
             if not candidate.is_file():
-                raise DatasetError(f"{self.path / 'meta.toml'}: key 'robot': file {robot!r} not found in the dataset directory")
+                raise DatasetError(f"{self.path / 'meta.toml'}: key 'robot': file {robot!r} "
+                                   "not found in the dataset directory")
             return candidate
         return robot
 
@@ -265,7 +269,8 @@ def parse_meta(data: dict, where: str) -> Meta:
         _check_keys(m, {"name", "s", "offset"}, mw)
         name = _string(m, "name", mw, required=True)
         if not _NAME.match(name):
-            raise DatasetError(f"{mw}: key 'name': got {name!r}, expected letters, digits, '_' or '-', starting with a letter")
+            raise DatasetError(f"{mw}: key 'name': got {name!r}, "
+                               "expected letters, digits, '_' or '-', starting with a letter")
         s = m.get("s")
         if not isinstance(s, (int, float)) or isinstance(s, bool) or not math.isfinite(s) or s < 0:
             raise DatasetError(f"{mw}: key 's': got {s!r}, expected an arc length >= 0 in m")
@@ -311,7 +316,8 @@ def parse_meta(data: dict, where: str) -> Meta:
     if not isinstance(provenance, dict):
         raise _fail(where, "key 'provenance': expected a table")
     return Meta(robot=robot, actuation=actuation, markers=tuple(markers), mounts=tuple(mounts),
-                trials=tuple(trials), name=_string(data, "name", where), description=_string(data, "description", where),
+                trials=tuple(trials), name=_string(data, "name", where),
+                description=_string(data, "description", where),
                 source=_string(data, "source", where), actuators=tuple(actuators), provenance=provenance)
 
 
@@ -364,7 +370,8 @@ def parse_samples(text: str, meta: Meta, where: str = "samples.csv") -> Dataset:
         raise DatasetError(f"{where}: line 1: duplicate column '{dup[0]}'")
     for required in ("sample", "trial", "t"):
         if required not in header:
-            raise DatasetError(f"{where}: line 1: missing column '{required}' (required: sample, trial, t, act_1..act_n, <marker>_x/_y/_z)")
+            raise DatasetError(f"{where}: line 1: missing column '{required}' "
+                               "(required: sample, trial, t, act_1..act_n, <marker>_x/_y/_z)")
     act_cols = sorted((h for h in header if re.fullmatch(r"act_\d+", h)), key=lambda h: int(h[4:]))
     n_act = len(act_cols)
     if n_act == 0:
@@ -372,7 +379,8 @@ def parse_samples(text: str, meta: Meta, where: str = "samples.csv") -> Dataset:
     expected = [f"act_{i + 1}" for i in range(n_act)]
     if act_cols != expected:
         missing = sorted(set(expected) - set(act_cols), key=lambda h: int(h[4:]))
-        raise DatasetError(f"{where}: line 1: actuation columns must be act_1..act_{n_act} without gaps; missing {missing[0]}")
+        raise DatasetError(f"{where}: line 1: actuation columns must be act_1..act_{n_act} without gaps; "
+                           f"missing {missing[0]}")
     if meta.actuators and len(meta.actuators) != n_act:
         raise DatasetError(f"{where}: {n_act} actuation columns but meta.toml names {len(meta.actuators)} actuators")
     marker_cols = []
@@ -385,7 +393,8 @@ def parse_samples(text: str, meta: Meta, where: str = "samples.csv") -> Dataset:
     has_loads = any(c in header for c in LOAD_COLUMNS)
     if has_loads and not all(c in header for c in LOAD_COLUMNS):
         missing = [c for c in LOAD_COLUMNS if c not in header]
-        raise DatasetError(f"{where}: line 1: load columns come together ({', '.join(LOAD_COLUMNS)}); missing {missing[0]}")
+        raise DatasetError(f"{where}: line 1: load columns come together ({', '.join(LOAD_COLUMNS)}); "
+                           f"missing {missing[0]}")
     allowed = {"sample", "trial", "t", "mount", "label", *act_cols, *(c for cols in marker_cols for c in cols)}
     if has_loads:
         allowed |= set(LOAD_COLUMNS)
@@ -430,11 +439,13 @@ def parse_samples(text: str, meta: Meta, where: str = "samples.csv") -> Dataset:
             for a, c in enumerate(cols):
                 pos[r, k, a] = _float_cell(row[idx[c]], line, c, True)
             if np.isnan(pos[r, k]).any() and not np.isnan(pos[r, k]).all():
-                raise DatasetError(f"{line}: marker '{meta.markers[k].name}' is partly missing; leave all of x, y, z empty or none")
+                raise DatasetError(f"{line}: marker '{meta.markers[k].name}' is partly missing; "
+                                   "leave all of x, y, z empty or none")
         if has_mount:
             mid = row[idx["mount"]].strip()
             if mid not in mount_ids:
-                raise DatasetError(f"{line}: column 'mount': got {mid!r}, expected one of {', '.join(sorted(mount_ids))}")
+                raise DatasetError(f"{line}: column 'mount': got {mid!r}, "
+                                   f"expected one of {', '.join(sorted(mount_ids))}")
             mount[r] = mid
         if has_loads:
             for j, c in enumerate(LOAD_COLUMNS):
@@ -445,7 +456,8 @@ def parse_samples(text: str, meta: Meta, where: str = "samples.csv") -> Dataset:
             label[r] = row[idx["label"]].strip()
     if len(np.unique(sample)) != N:
         values, counts = np.unique(sample, return_counts=True)
-        raise DatasetError(f"{where}: column 'sample': value {int(values[counts > 1][0])} appears more than once; samples must be unique")
+        raise DatasetError(f"{where}: column 'sample': value {int(values[counts > 1][0])} appears more than once; "
+                           "samples must be unique")
     if np.all(np.isnan(pos)):
         raise DatasetError(f"{where}: no marker position is given in any sample")
     # time runs forward within each trial (file order)
@@ -454,7 +466,8 @@ def parse_samples(text: str, meta: Meta, where: str = "samples.csv") -> Dataset:
         prev = last.get(trial[r])
         if prev is not None and t[r] < prev[0]:
             raise DatasetError(f"{where}: line {r + 2}: column 't': {t[r]} s is earlier than {prev[0]} s on line "
-                               f"{prev[1] + 2} of the same trial {trial[r]!r}; time must not run backwards within a trial")
+                               f"{prev[1] + 2} of the same trial {trial[r]!r}; "
+                               "time must not run backwards within a trial")
         last[trial[r]] = (t[r], r)
     known = {tr.id for tr in meta.trials}
     if meta.trials:
@@ -514,7 +527,8 @@ def meta_to_toml(meta: Meta) -> str:
         if any(m.offset):
             lines.append(f"offset = {_toml_value(list(m.offset))}   # m, body frame at s (z = tangent)")
     for m in meta.mounts:
-        lines += ["", "[[mounts]]", f"id = {_toml_str(m.id)}", f"gravity = {_toml_value(list(m.gravity))}   # m/s^2, base frame"]
+        lines += ["", "[[mounts]]", f"id = {_toml_str(m.id)}",
+                  f"gravity = {_toml_value(list(m.gravity))}   # m/s^2, base frame"]
     for tr in meta.trials:
         lines += ["", "[[trials]]", f"id = {_toml_str(tr.id)}"]
         for key in ("split", "pattern", "label", "description"):

@@ -85,7 +85,8 @@ def read_recording(path: Path) -> Recording:
     except OSError as exc:
         raise DatasetError(f"{path}: cannot read: {exc.strerror}") from None
     if header[:2] != ["timestamp", "pattern_label"] or header[-3:] != ["tip_x", "tip_y", "tip_z"]:
-        raise DatasetError(f"{path}: line 1: expected columns timestamp, pattern_label, servo_<id>_mm..., tip_x, tip_y, tip_z")
+        raise DatasetError(f"{path}: line 1: expected columns timestamp, pattern_label, servo_<id>_mm..., "
+                           "tip_x, tip_y, tip_z")
     ids = []
     for h in header[2:-3]:
         m = re.fullmatch(r"servo_(\d+)_mm", h)
@@ -137,7 +138,6 @@ def identify_servo_map(pull: Recording, train: Recording, robot, tendons_per_seg
     n = len(ids)
     if sorted(phases) != list(range(n)):
         raise DatasetError(f"{pull.path}: pull phases for tendons {sorted(phases)}, expected 0..{n - 1}")
-    rest = pull.tip_mm[0]
     evidence = []
     sign_votes = []
     directions = np.zeros(n)
@@ -265,12 +265,14 @@ def convert(version: str, root: Path, robot=None) -> Dataset:
         trials=tuple(trials), name=f"opencr-ftdcr-{version}",
         description=f"OpenCR FTDCR {version}: measured servo positions and motion-capture tip positions "
                     "(authors' train/val split kept as trial splits)",
-        source=f"{files['train'].parent} (ContinuumRoboticsLab/opencr-mujoco, MIT); marker offset from {files['pipeline'].name}",
+        source=f"{files['train'].parent} (ContinuumRoboticsLab/opencr-mujoco, MIT); "
+               f"marker offset from {files['pipeline'].name}",
         actuators=tuple(robot.tendon_names()),
         provenance={
             "positions_frame": "motion-capture frame (not registered to the base)",
             "servo_of_actuator": {name: f"servo_{sid}" for name, sid in zip(robot.tendon_names(), mapping["servos"])},
-            "sign": "positive = pull (tendon shortened)" if mapping["sign"] > 0 else "servo value negated: negative = pull in the source",
+            "sign": ("positive = pull (tendon shortened)" if mapping["sign"] > 0
+                     else "servo value negated: negative = pull in the source"),
             "pull_direction_fit_rms_deg": round(mapping["angle_rms_deg"], 2),
             "tracker_rotation_about_z_deg": round(mapping["rotation_deg"], 2),
             "pull_directions_deg": [round(e["direction_deg"], 1) for e in mapping["pulls"]],

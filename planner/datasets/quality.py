@@ -62,14 +62,16 @@ def data_quality(ds: Dataset, matched_tol: float | None = None) -> dict:
     if d2:
         r = np.array(d2)
         norms = np.sqrt(np.nansum(r**2, axis=2)).reshape(-1)
-        out["second_difference"] = {"triples": len(d2), "noise_upper_mm": float(np.sqrt(np.nanmean(norms**2) / 6) * 1e3),
+        out["second_difference"] = {"triples": len(d2),
+                                    "noise_upper_mm": float(np.sqrt(np.nanmean(norms**2) / 6) * 1e3),
                                     "median_mm": float(np.nanmedian(norms) / np.sqrt(6) * 1e3)}
     near = np.max(np.abs(act), axis=1) < 0.03 * span
     if near.sum() >= 3:
         p = pos[near]
         out["near_zero"] = {"samples": int(near.sum()),
                             "std_mm": (np.nanstd(p, axis=0).mean(axis=0) * 1e3).round(3).tolist(),
-                            "range_mm": ((np.nanmax(p, axis=0) - np.nanmin(p, axis=0)).mean(axis=0) * 1e3).round(2).tolist()}
+                            "range_mm": ((np.nanmax(p, axis=0) - np.nanmin(p, axis=0)).mean(axis=0)
+                                         * 1e3).round(2).tolist()}
     direction = command_direction(ds)
     gaps = []
     for rows in _trial_rows(ds):

@@ -279,7 +279,8 @@ def read_marker(bag: BagReader, spec: StreamSpec, where: str) -> tuple[np.ndarra
         raise BagError(f"{where}: marker '{spec.name}': {spec.topic} holds marker ids {sorted(ids)}; give 'id'")
     if not rows:
         raise BagError(f"{bag.path}: marker '{spec.name}': no messages on '{spec.topic}'"
-                       + (f" with id {spec.id}" if spec.id is not None else "") + (f" ns {spec.ns!r}" if spec.ns else ""))
+                       + (f" with id {spec.id}" if spec.id is not None else "")
+                       + (f" ns {spec.ns!r}" if spec.ns else ""))
     t = np.asarray(times, dtype=np.int64)
     order = np.argsort(t, kind="stable")
     return t[order], np.asarray(rows, dtype=float)[order]
@@ -288,7 +289,8 @@ def read_marker(bag: BagReader, spec: StreamSpec, where: str) -> tuple[np.ndarra
 def read_states(bag: BagReader, topic: str, what: str, where: str) -> tuple[np.ndarray, list[str]]:
     """A std_msgs/String state topic: (stamps, texts); each message holds until the next."""
     if topic not in bag.topics:
-        raise BagError(f"{bag.path}: {what} topic '{topic}' (from {where}) not in the bag; topics: {bag.describe_topics()}")
+        raise BagError(f"{bag.path}: {what} topic '{topic}' (from {where}) not in the bag; "
+                       f"topics: {bag.describe_topics()}")
     if full_type(bag.topics[topic]) != "std_msgs/msg/String":
         raise BagError(f"{bag.path}: {what} topic '{topic}' has type {bag.topics[topic]}; allowed: std_msgs/msg/String")
     out = [(ns, m.data) for ns, m in bag.messages(topic)]
@@ -337,7 +339,8 @@ def fit_delay(ta: np.ndarray, U: np.ndarray, tm: np.ndarray, P: np.ndarray, max_
     seen = np.all(np.isfinite(P), axis=1)
     spread = U.std(axis=0)
     if not np.any(spread > 0) or seen.sum() < 10:
-        return {"mode": "fit", "delay_s": 0.0, "note": "actuators do not move (or markers unseen): delay not observable"}
+        return {"mode": "fit", "delay_s": 0.0,
+                "note": "actuators do not move (or markers unseen): delay not observable"}
     Z = (U[:, spread > 0] - U[:, spread > 0].mean(axis=0)) / spread[spread > 0]
     mask = seen & (tm >= ta[0] + max_delay) & (tm <= ta[-1] - max_delay)
     if mask.sum() < Z.shape[1] + 30:
@@ -359,7 +362,10 @@ def fit_delay(ta: np.ndarray, U: np.ndarray, tm: np.ndarray, P: np.ndarray, max_
             denom = c0 - 2 * c1 + c2
             if denom > 0:
                 best = float(np.clip(best + 0.5 * h * (c0 - c2) / denom, -max_delay, max_delay))
-    finite = (lambda v: v if math.isfinite(v) else None)
+
+    def finite(v):
+        return v if math.isfinite(v) else None
+
     out = {"mode": "fit", "observable": True, "delay_s": best, "max_delay_s": max_delay, "grid_step_s": step,
            "residual_at_zero_m": finite(_residual(tm, P, ta, Z, 0.0, mask)),
            "residual_at_delay_m": finite(_residual(tm, P, ta, Z, best, mask)), "samples_used": int(mask.sum())}
@@ -414,7 +420,8 @@ def convert_bag(bag_path: str | Path, map_path: str | Path | None, out: str | Pa
     else:
         delay = {"mode": "given", "delay_s": spec.delay}
     d = float(delay["delay_s"])
-    act_gap = spec.max_gap if spec.max_gap is not None else 5 * float(np.median(np.diff(ta_s))) if ta_s.size > 1 else None
+    act_gap = (spec.max_gap if spec.max_gap is not None
+               else 5 * float(np.median(np.diff(ta_s))) if ta_s.size > 1 else None)
     if d == 0.0 and ta.size == t_ref_ns.size and np.array_equal(ta, t_ref_ns):
         act = U.copy()       # recorded in one loop: no interpolation at all
     else:
@@ -432,7 +439,8 @@ def convert_bag(bag_path: str | Path, map_path: str | Path | None, out: str | Pa
             markers[m.name] = p
         else:
             ts = (t_ns - origin) / 1e9
-            gap = spec.max_gap if spec.max_gap is not None else (5 * float(np.median(np.diff(ts))) if ts.size > 1 else None)
+            gap = (spec.max_gap if spec.max_gap is not None
+                   else (5 * float(np.median(np.diff(ts))) if ts.size > 1 else None))
             markers[m.name] = interp_rows(tr, ts, p, gap)
 
     # trials
@@ -480,7 +488,8 @@ def convert_bag(bag_path: str | Path, map_path: str | Path | None, out: str | Pa
         "alignment": {"reference": spec.reference, **delay}, "trials": len(trial_ids),
         "warnings": ([f"{dropped} samples of '{spec.reference}' lie outside the actuator stream (or a gap in it) "
                       "and were dropped"] if dropped else [])
-                    + ([f"[[trials]] {unknown[0]!r} (and {len(unknown) - 1} more) not found in the bag"] if unknown else [])
+                    + ([f"[[trials]] {unknown[0]!r} (and {len(unknown) - 1} more) not found in the bag"]
+                       if unknown else [])
                     + ([delay["note"]] if "note" in delay else []),
     }
     return ds, report
