@@ -10,6 +10,7 @@ load stations, then reused for every solve (warm-started from the previous solut
 from __future__ import annotations
 
 import math
+import sys
 import time
 from dataclasses import dataclass, field
 from types import MappingProxyType
@@ -24,12 +25,15 @@ from robots.models.cosserat_equations import (RodEquations, RodLayout, Scales, q
                                               rot_to_quat_np)
 from robots.models.loads import Loads
 from robots.models.so3 import rotvec_to_matrix_batch
+from solvers import codegen
 from solvers.collocation import CollocationScheme, CondensedSolver, build_mesh, transcribe
+from solvers.compiled_newton import CompiledNewton, load_compiled
 from solvers.errors import SolverError
 from solvers.newton import BufferedFunction, NewtonSolver, SparsePattern
 from solvers.small_qp import bounded_least_squares, warm_qp
 
 VARIANTS = ("cosserat", "kirchhoff")
+COMPILED_MODES = ("off", "auto", "on")
 
 
 class ParamLayout:
@@ -51,7 +55,9 @@ class ParamLayout:
 class Solution:
     """A converged forward solve: unknowns, parameters and what Newton did. ``lu`` is the last
     factorisation Newton used (a nearby Jacobian, good for chord steps of the next solve);
-    ``jac_nonzeros`` is the Jacobian at the solution, factored on demand for sensitivities."""
+    ``jac_nonzeros`` is the Jacobian at the solution, factored on demand for sensitivities.
+    ``compiled_factor``: the compiled path's condensed factor (its chord steps' warm start);
+    ``path``: which solver converged, ``compiled`` or ``fallback`` (Python Newton)."""
 
     w: np.ndarray
     p: np.ndarray
@@ -63,6 +69,8 @@ class Solution:
     jac_nonzeros: np.ndarray | None = None
     exact_lu: Any = None
     info: dict = field(default_factory=dict)
+    compiled_factor: np.ndarray | None = None
+    path: str = "fallback"
 
 
 class RodProblem:
@@ -90,6 +98,15 @@ class RodProblem:
         self.eq = self._equations()
         self.P = ParamLayout(self._param_entries())
         self._build(scheme)
+        self.compiled: CompiledNewton | None = None   # set by CosseratModel per its option
+
+    def code_key(self) -> str:
+        """Cache key of this problem's compiled solver: everything the generated code bakes in
+        (the description and what is derived from it, the discretisation, the class)."""
+        return codegen.cache_key(type(self).__module__, type(self).__qualname__, self.robot.to_dict(),
+                                 self.layout, self.scheme, self.slack_smoothing, self.stations,
+                                 self.mesh.tolist(), self.twist.tolist(), self.ends.tolist(),
+                                 [d.s for d in self.disks], self.sections, self.scales)
 
     # -- symbolic construction -------------------------------------------------------------------
     def section_of(self, s_si: float) -> int:
@@ -384,6 +401,10 @@ class RodProblem:
         return w[self.tr.y_index[-1, -1, self.layout.tension_slice()]] * self.scales.force
 
 
+def _note(message: str) -> None:
+    print(f"crp: {message}", file=sys.stderr, flush=True)
+
+
 def _integrate_frames(grid: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Positions and frames along ``grid`` for body curvatures ``u`` (midpoint exponential map)."""
     ds = np.diff(grid)
@@ -406,7 +427,14 @@ class CosseratModel(Model):
     ``kirchhoff`` (inextensible, unshearable). ``actuation``: ``tension`` (N) or ``displacement``
     (m, + = shortened; tension from tendon stiffness, pretension and a smooth slack law).
     ``max_step`` (m) bounds the collocation interval length; ``degree`` and ``family`` pick the
-    Legendre or Radau scheme. Defaults keep the tip error below 1e-3 mm on seed001-tdcr."""
+    Legendre or Radau scheme. Defaults keep the tip error below 1e-3 mm on seed001-tdcr.
+
+    ``compiled`` picks the forward solver of the problem with the model's own ``load_stations``:
+    ``off`` (default) the Python Newton; ``auto`` chord-Newton in C (:mod:`solvers.compiled_newton`)
+    from the on-disk cache, compiling it first (about a minute, announced on stderr) when a C
+    compiler exists, else the Python Newton; ``on`` the same but an error without a compiler. A
+    compiled solve that does not converge falls back to the Python Newton for that call. Planning
+    keeps ``off``: its trajectory checksums were recorded on the Python path."""
 
     name = "cosserat"
     summary = "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"
@@ -418,8 +446,11 @@ class CosseratModel(Model):
 
     def __init__(self, robot, variant: str = "cosserat", actuation: str | None = None, max_step: float | None = None,
                  degree: int = 3, family: str = "legendre", load_stations=(), slack_smoothing: float = 0.01,
-                 gravity: bool = True) -> None:
+                 gravity: bool = True, compiled: str = "off") -> None:
         super().__init__(robot)
+        if compiled not in COMPILED_MODES:
+            raise ModelInputError(f"cosserat compiled '{compiled}' unknown; allowed: {', '.join(COMPILED_MODES)}")
+        self.compiled_mode = compiled
         if variant not in VARIANTS:
             raise ModelInputError(f"cosserat variant '{variant}' unknown; allowed: {', '.join(VARIANTS)}")
         actuation = actuation or ("tension" if robot.actuation == "tension" else "displacement")
@@ -438,7 +469,9 @@ class CosseratModel(Model):
         self._last: dict[tuple, Solution] = {}
         self._active: np.ndarray | None = None  # QP active set of the last inverse step
         self._sqp_lu: dict[tuple, Any] = {}      # last factorisation the inverse used, per problem
-        self.problem(tuple(load_stations))
+        prob = self.problem(tuple(load_stations))
+        if compiled != "off":
+            prob.compiled = load_compiled(prob.tr, prob.P.size, prob.code_key(), compiled == "on", _note)
 
     @classmethod
     def actuation_modes(cls) -> tuple[str, ...]:
@@ -561,11 +594,18 @@ class CosseratModel(Model):
             w0 = self._last[key].w
         tension_guess = u if self.actuation == "tension" else self._tension_guess(prob, u, p)
         tried_cold = w0 is None
-        factor = None
+        factor = compiled_factor = None
         if w0 is None:
             w0 = prob.guess(p, tension_guess)
         elif warm and key in self._last and guess is None:
-            factor = self._last[key].lu
+            factor, compiled_factor = self._last[key].lu, self._last[key].compiled_factor
+        if prob.compiled is not None:
+            fast = prob.compiled.solve(w0, p, tol, compiled_factor)
+            if fast.converged:
+                sol = Solution(fast.w, p, fast.iterations, fast.residual, None, time.perf_counter() - t0,
+                               compiled_factor=fast.factor, path="compiled")
+                self._last[key] = sol
+                return prob, sol
         res = prob.newton.solve(w0, p, tol=tol, factor=factor)
         if not res.converged and not tried_cold:
             res = prob.newton.solve(prob.guess(p, tension_guess), p, tol=tol)

@@ -1,0 +1,77 @@
+"""CasADi functions generated to C, compiled once with the system C compiler and kept on disk.
+
+Compiling the rod's residual and Jacobian takes about a minute, so the shared library is cached
+under a key the caller derives from what the code depends on (:func:`cache_key`), not from the
+generated source: finding the cached library then needs no code generation at all.
+Location: ``$CRP_CACHE_DIR``, else ``$XDG_CACHE_HOME/crp``, else ``~/.cache/crp``. The compiler is
+``$CC`` when set (``CC=/nonexistent`` hides every compiler), else ``cc`` or ``gcc`` on PATH.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Callable
+
+import casadi as ca
+
+#: bump when the generated code changes shape, so stale libraries are not loaded
+FORMAT = 1
+FLAGS = ("-O1",)
+
+
+def cache_dir() -> Path:
+    env = os.environ.get("CRP_CACHE_DIR")
+    if env:
+        return Path(env)
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "crp"
+
+
+def find_compiler() -> str | None:
+    """Path of the C compiler to use, or None."""
+    if "CC" in os.environ:
+        return shutil.which(os.environ["CC"])
+    return shutil.which("cc") or shutil.which("gcc")
+
+
+def cache_key(*parts: object) -> str:
+    """Hex digest of ``parts`` (JSON-serialisable), the CasADi version, the code format and flags."""
+    blob = json.dumps([parts, ca.__version__, FORMAT, FLAGS], sort_keys=True, default=repr)
+    return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+
+def library_path(tag: str) -> Path:
+    """The cached library of ``tag`` (a C identifier that includes the cache key)."""
+    return cache_dir() / f"{tag}.so"
+
+
+def build_library(functions: list[ca.Function], tag: str, compiler: str,
+                  note: Callable[[str], None] = lambda message: None) -> Path:
+    """Generate C for ``functions``, compile it into the cached library of ``tag`` and return its
+    path. Raises OSError / subprocess.SubprocessError when compiling fails. The library appears
+    atomically (temp file + rename), so concurrent builders never load a half-written file."""
+    target = library_path(tag)
+    with tempfile.TemporaryDirectory() as tmp:
+        cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False})
+        for fun in functions:
+            cg.add(fun)
+        src = Path(cg.generate(tmp + os.sep))
+        note(f"compiling {tag} ({src.stat().st_size / 1e6:.1f} MB of C, once; cached in {target.parent})")
+        built = Path(tmp) / "lib.so"
+        subprocess.run([compiler, *FLAGS, "-fPIC", "-shared", str(src), "-o", str(built), "-lm"],
+                       check=True, capture_output=True, timeout=1800)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")
+        shutil.copyfile(built, partial)
+        os.replace(partial, target)
+    return target
+
+
+def load_library(path: Path, names: list[str]) -> dict[str, ca.Function]:
+    """The named functions of a compiled library (RuntimeError when it cannot be loaded)."""
+    return {name: ca.external(name, str(path)) for name in names}

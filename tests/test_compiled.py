@@ -1,0 +1,117 @@
+"""The compiled forward statics (solvers.compiled_newton behind CosseratModel(compiled=...)) agrees
+with the Python Newton, is keyed by what the code bakes in, and never needs a compiler to work.
+
+The agreement tests run the very functions that are generated to C in CasADi's VM (same graph,
+no minute of compiling); one test compiles a small rod (degree-1 Kirchhoff) to check the cache."""
+
+from __future__ import annotations
+
+import copy
+
+import numpy as np
+import pytest
+
+from robots.description import load_dict, load_robot, parse_toml, resolve
+from robots.models import get_model
+from robots.models.loads import Loads, PointLoad
+from solvers import codegen
+from solvers.compiled_newton import CompiledNewton, build_functions
+from solvers.errors import SolverError
+
+
+def _attach_vm(model, stations=()):
+    prob = model.problem(stations)
+    prob.compiled = CompiledNewton(prob.tr, *build_functions(prob.tr, prob.P.size, "rod"))
+    return prob
+
+
+def _agree(model, reference, u, **options):
+    _, sol = model.solve(u, **options)
+    _, ref = reference.solve(u, **options)
+    assert sol.path == "compiled" and ref.path == "fallback"
+    a, b = model.forward(u, **options), reference.forward(u, **options)
+    L = model.robot.length
+    assert np.max(np.abs(a.positions - b.positions)) < 1e-8 * L
+    assert np.linalg.norm(a.tip_position - b.tip_position) < 1e-9 * L
+
+
+@pytest.fixture(scope="module")
+def seed001_pair():
+    robot = load_robot("seed001-tdcr")
+    model, reference = get_model("cosserat", robot), get_model("cosserat", robot)
+    _attach_vm(model)
+    return model, reference
+
+
+def test_compiled_path_matches_fallback_seed001(seed001_pair):
+    model, reference = seed001_pair
+    for u in ([3.0, 0.2, 0.2, 0.2], [0.2, 2.0, 0.2, 1.0], [1.0, 1.0, 0.2, 0.2], [0.2, 0.2, 4.0, 0.5]):
+        _agree(model, reference, np.array(u))
+    # warm along a small path: the factor carries over, the result does not drift
+    for t in np.linspace(0, 1, 6):
+        _agree(model, reference, np.array([3.0 - t, 0.2 + t, 0.2, 0.2 + 0.5 * t]))
+
+
+def test_compiled_path_matches_fallback_rao2021_tip_load():
+    robot = load_robot("rao2021-tdcr")
+    L = robot.length
+    model = get_model("cosserat", robot, load_stations=(L,))
+    reference = get_model("cosserat", robot, load_stations=(L,))
+    _attach_vm(model, (L,))
+    loads = Loads(points=(PointLoad(L, force=(0.0, 0.3, -0.2)),))
+    lo, hi = model.actuator_bounds()
+    u0 = np.clip(np.array([2.0, 0.1, 0.1, 0.1, 1.5, 0.1]), lo, hi)
+    model.solve(u0, loads=loads)   # cold: damped Newton's job where chord steps from the guess fail
+    for du in ([0.1, 0.0, 0.0, 0.1, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0, -0.2, 0.1]):
+        _agree(model, reference, np.clip(u0 + np.array(du), lo, hi), loads=loads)
+
+
+def test_unconverged_compiled_solve_falls_back(seed001_pair):
+    model, _ = seed001_pair
+    prob = model.problem()
+    res = prob.compiled.solve(prob.guess(model.pack(np.array([3.0, 0.2, 0.2, 0.2]))[1], np.zeros(4)),
+                              model.pack(np.array([3.0, 0.2, 0.2, 0.2]))[1], tol=1e-10, max_iter=1)
+    assert not res.converged and res.factor is None
+    model.forget_warm_start()
+    _, sol = model.solve(np.array([3.0, 0.2, 0.2, 0.2]))
+    assert sol.residual <= 1e-10
+
+
+def test_cache_key_follows_the_description():
+    robot = load_robot("seed001-tdcr")
+    data = parse_toml(resolve("seed001-tdcr"))
+    same = load_dict(copy.deepcopy(data))
+    data["tendons"][0]["offset"] = 1.01 * data["tendons"][0]["offset"]
+    changed = load_dict(data)
+    key = get_model("cosserat", robot).problem().code_key()
+    assert get_model("cosserat", same).problem().code_key() == key
+    assert get_model("cosserat", changed).problem().code_key() != key
+    assert get_model("cosserat", robot, degree=2).problem().code_key() != key
+    assert codegen.cache_key("x") != codegen.cache_key("y")
+
+
+def test_fallback_without_compiler(tmp_path, monkeypatch):
+    monkeypatch.setenv("CRP_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CC", "/nonexistent")
+    assert codegen.find_compiler() is None
+    robot = load_robot("seed001-tdcr")
+    model = get_model("cosserat", robot, compiled="auto", degree=1, variant="kirchhoff")
+    assert model.problem().compiled is None
+    _, sol = model.solve(np.array([3.0, 0.2, 0.2, 0.2]))
+    assert sol.path == "fallback"
+    with pytest.raises(SolverError, match="C compiler"):
+        get_model("cosserat", robot, compiled="on", degree=1, variant="kirchhoff")
+
+
+@pytest.mark.slow  # compiles a small rod: about 20 s on a quiet 2-core machine
+@pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler ($CC, cc or gcc)")
+def test_compiled_library_is_built_once_and_agrees(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("CRP_CACHE_DIR", str(tmp_path))
+    robot = load_robot("seed001-tdcr")
+    options = {"degree": 1, "variant": "kirchhoff"}
+    model = get_model("cosserat", robot, compiled="on", **options)
+    assert "compiling" in capsys.readouterr().err
+    assert len(list(tmp_path.glob("newton_*.so"))) == 1
+    again = get_model("cosserat", robot, compiled="auto", **options)
+    assert "compiling" not in capsys.readouterr().err and again.problem().compiled is not None
+    _agree(model, get_model("cosserat", robot, **options), np.array([3.0, 0.2, 0.2, 0.2]))
