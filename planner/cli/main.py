@@ -29,7 +29,8 @@ def _common_parser() -> argparse.ArgumentParser:
 def command_modules() -> dict[str, ModuleType]:
     """The modules of :mod:`planner.cli.commands` that declare ``register(subparsers, common)``,
     by module name (the subcommand each adds)."""
-    return discover("planner.cli.commands", constant("register", key=lambda module, _: module.__name__.rpartition(".")[2]))
+    return discover("planner.cli.commands",
+                    constant("register", key=lambda module, _: module.__name__.rpartition(".")[2]))
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -7,7 +7,8 @@ from planner.progress import Progress
 
 
 def register(sub, common) -> None:
-    p = sub.add_parser("bench", parents=[common], help="run a benchmark (figures and ratios against a same-run baseline)")
+    p = sub.add_parser("bench", parents=[common],
+                       help="run a benchmark (figures and ratios against a same-run baseline)")
     p.add_argument("name", nargs="?", help="benchmark name (see --list)")
     p.add_argument("--list", action="store_true", help="list the benchmarks")
     p.add_argument("--repeats", type=int, help="timed repetitions (default: the benchmark's own)")
@@ -17,7 +18,8 @@ def register(sub, common) -> None:
 def render(result: dict) -> str:
     lines = [f"bench {result['bench']} on {result['machine']}"]
     for f in result["figures"]:
-        lines.append(f"  {f['name']}: median {f['median']:.4g} {f['unit']} (min {f['min']:.4g}, max {f['max']:.4g}, n={f['n']})")
+        lines.append(f"  {f['name']}: median {f['median']:.4g} {f['unit']} "
+                     f"(min {f['min']:.4g}, max {f['max']:.4g}, n={f['n']})")
     for r in result["ratios"]:
         target = f" (target {r['target']:g}: {'pass' if r.get('pass') else 'MISS'})" if "target" in r else ""
         lines.append(f"  {r['name']}: {r['value']:.4g}{target}")

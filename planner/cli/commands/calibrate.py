@@ -13,7 +13,8 @@ from planner.progress import Progress
 def register(sub, common) -> None:
     p = sub.add_parser("calibrate", parents=[common],
                        help="calibrate a model on the train split of a dataset; write a calibrated description")
-    p.add_argument("--data", required=True, help="crp-dataset/1 directory (or a source name: opencr-v4, opencr-v6, armlab)")
+    p.add_argument("--data", required=True,
+                   help="crp-dataset/1 directory (or a source name: opencr-v4, opencr-v6, armlab)")
     p.add_argument("--robot", help="robot description (default: the one the dataset's meta.toml names)")
     p.add_argument("--model", default="pcc-statics", help="mechanics model (default pcc-statics; see `crp models`)")
     p.add_argument("--out", help="calibrated description to write (.toml; a .calibration.json goes beside it)")

@@ -10,7 +10,8 @@ from planner.cli import Output
 
 
 def register(sub, common) -> None:
-    parser = sub.add_parser("dataset", parents=[common], help="convert, check and plot recorded datasets (crp-dataset/1)")
+    parser = sub.add_parser("dataset", parents=[common],
+                            help="convert, check and plot recorded datasets (crp-dataset/1)")
     inner = parser.add_subparsers(dest="dataset_command", metavar="ACTION", required=True)
     p = inner.add_parser("sources", parents=[common], help="list the public recordings that can be converted")
     p.set_defaults(func=run_sources)
@@ -96,7 +97,8 @@ def run_export(args) -> Output:
     data = write_dataset_bag(ds, args.bag, storage=args.storage)
     topics = ", ".join(f"{t} ({n})" for t, n in data["topics"].items())
     return Output(data, f"wrote {data['bag']} ({data['storage']}): {data['samples']} samples, {data['trials']} trials; "
-                        f"topics {topics}\nmap {data['map']} (crp dataset convert --from-bag {data['bag']} OUT reads it back)")
+                        f"topics {topics}\nmap {data['map']} "
+                        f"(crp dataset convert --from-bag {data['bag']} OUT reads it back)")
 
 
 def run_check(args) -> Output:
@@ -117,7 +119,8 @@ def run_check(args) -> Output:
     quality = data_quality(ds)
     data = {"dataset": str(ds.path), "valid": True, "robot": robot.name, "warnings": warnings, **summary,
             "quality": quality}
-    lines = [f"{ds.path}: valid crp-dataset/1, {len(ds)} samples, {summary['trials']} trials {summary['trials_by_split']}",
+    lines = [f"{ds.path}: valid crp-dataset/1, {len(ds)} samples, "
+             f"{summary['trials']} trials {summary['trials_by_split']}",
              f"robot {robot.name}, actuation {ds.meta.actuation} ({ds.meta.unit})"]
     lines += [f"warning: {w}" for w in warnings]
     lines.append("quality: " + json.dumps(quality))

@@ -25,7 +25,8 @@ def register(sub, common) -> None:
     p.add_argument("--rate", type=float, default=500.0, help="control rate in Hz (default 500)")
     p.add_argument("--state-every", type=int, default=1, help="publish state every N control ticks (default 1)")
     p.add_argument("--sync-interval", type=float, default=0.1, help="log fsync interval in s (default 0.1)")
-    p.add_argument("--max-age", type=float, default=300.0, help="refuse trajectories issued longer ago, s (default 300)")
+    p.add_argument("--max-age", type=float, default=300.0,
+                   help="refuse trajectories issued longer ago, s (default 300)")
     p.add_argument("--max-late", type=float, default=0.05,
                    help="fault when a control tick is this late while moving, s (default 0.05)")
     p.add_argument("--key-file", help="HMAC key that trajectories must be signed with "
@@ -57,10 +58,10 @@ def register(sub, common) -> None:
 
 
 def run(args) -> Output:
+    from planner.auth import keys_dir_file, load_credentials
     from planner.errors import RequestError
     from planner.executor.core import Executor, ExecutorConfig
     from planner.executor.node import ExecutorNode
-    from planner.auth import keys_dir_file, load_credentials
     from planner.security import load_key
     from robots.adapters import AdapterFault, adapter_from_args
     from robots.description import load_robot

@@ -16,7 +16,8 @@ def register(sub, common) -> None:
     p.add_argument("--storage", default="mcap", choices=("mcap", "sqlite3"), help="rosbag2 storage (default mcap)")
     p.add_argument("--frame", default="base", help="frame_id of the tip points (default base)")
     p.set_defaults(func=run_export)
-    p = inner.add_parser("show", parents=[common], help="summarise an executor log: records by kind, faults, trajectories")
+    p = inner.add_parser("show", parents=[common],
+                         help="summarise an executor log: records by kind, faults, trajectories")
     p.add_argument("log", help="executor log file")
     p.set_defaults(func=run_show)
 

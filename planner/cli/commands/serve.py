@@ -33,8 +33,8 @@ def register(sub, common) -> None:
 
 
 def run(args) -> Output:
-    from planner.errors import RequestError
     from planner.auth import keys_dir_file, load_credentials
+    from planner.errors import RequestError
     from planner.security import load_key
     from planner.service.server import PlanService, ServiceConfig
 
@@ -46,7 +46,8 @@ def run(args) -> Output:
     cfg = ServiceConfig(robots=args.robot or ["seed001-tdcr"], workers=args.workers, time_limit_s=args.time_limit,
                         max_time_limit_s=max(args.max_time_limit, args.time_limit), max_payload_bytes=args.max_payload,
                         key=load_key(args.key_file or keys_dir_file(args.keys_dir, "trajectory.key")),
-                        operators=load_credentials(keys_dir=args.keys_dir, operator_pub=args.operator_pub).trusted_operators,
+                        operators=load_credentials(keys_dir=args.keys_dir,
+                                                   operator_pub=args.operator_pub).trusted_operators,
                         max_reply_bytes=args.max_reply, zenoh=options)
     if args.id:
         cfg.service_id = args.id

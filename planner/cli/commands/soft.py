@@ -20,19 +20,23 @@ UNITS = {"Pa": 1.0, "kPa": 1e3, "bar": 1e5}
 
 
 def register(sub, common) -> None:
-    p = sub.add_parser("soft", parents=[common], help="pneumatic soft segment (seed 003): pressures -> shape, or a tip target -> pressures",
-                       description="Evaluate the pneumatic soft-segment model: chamber pressures (and external loads) -> "
-                                   "shape, internal forces and base reaction; or --target x,y,z -> pressures.")
+    p = sub.add_parser("soft", parents=[common],
+                       help="pneumatic soft segment (seed 003): pressures -> shape, or a tip target -> pressures",
+                       description="Evaluate the pneumatic soft-segment model: chamber pressures (and external "
+                                   "loads) -> shape, internal forces and base reaction; or --target x,y,z -> "
+                                   "pressures.")
     p.add_argument("--robot", default=DEFAULT_ROBOT, help=f"pneumatic robot or .toml path (default {DEFAULT_ROBOT})")
     p.add_argument("--pressures", help="chamber pressures, comma-separated (in --unit, default Pa)")
     p.add_argument("--unit", default="Pa", choices=sorted(UNITS), help="unit of --pressures (default Pa)")
     p.add_argument("--load", action="append", default=[], metavar="FX,FY,FZ[,MX,MY,MZ]@S",
-                   help="point load in the base frame (N, N m) at material arc length S (m; default the tip); repeatable")
-    p.add_argument("--target", help="desired tip position x,y,z in m (write --target=-0.02,0,0.04 for a leading minus): "
-                                    "solve for the pressures instead")
+                   help="point load in the base frame (N, N m) at material arc length S (m; default the tip); "
+                        "repeatable")
+    p.add_argument("--target", help="desired tip position x,y,z in m (write --target=-0.02,0,0.04 for a leading "
+                                    "minus): solve for the pressures instead")
     p.add_argument("--law", help="chamber law (default: the description's), e.g. hooke, neo-hookean-uni, gent-nr")
     p.add_argument("--sections", type=int, help="number of sections (default: the description's)")
-    p.add_argument("--gravity", action="store_true", help="apply the description's gravity to the body (the paper neglects it)")
+    p.add_argument("--gravity", action="store_true",
+                   help="apply the description's gravity to the body (the paper neglects it)")
     p.set_defaults(func=run)
 
 
@@ -96,7 +100,8 @@ def run(args) -> Output:
     if inverse is not None:
         lines.append(f"inverse: {inverse.status}, tip error {inverse.tip_error * 1e3:.3g} mm"
                      + (f" ({inverse.message})" if inverse.message else ""))
-    lines += [f"tip: ({', '.join(f'{v * 1e3:.2f}' for v in tip['position_m'])}) mm, bent {tip['bend_angle_deg']:.1f} deg "
+    lines += [f"tip: ({', '.join(f'{v * 1e3:.2f}' for v in tip['position_m'])}) mm, "
+              f"bent {tip['bend_angle_deg']:.1f} deg "
               f"towards {tip['bend_direction_deg']:.0f} deg, length {data['length_m'] * 1e3:.2f} mm",
               "base reaction: F = (" + ", ".join(f"{v:.3f}" for v in data["base_reaction"]["force_N"]) + ") N, M = ("
               + ", ".join(f"{v * 1e3:.2f}" for v in data["base_reaction"]["moment_Nm"]) + ") N mm"]

@@ -27,7 +27,8 @@ def _table(result: dict) -> str:
     for c in result["cases"]:
         op = "<=" if c["better"] == "lower" else ">="
         value = "n/a" if c["value"] is None else f"{c['value']:.4g}"
-        lines.append(f"  [{'ok' if c['pass'] else 'FAIL':4s}] {c['name']}: {value} {c['unit']} (target {op} {c['target']:g})")
+        lines.append(f"  [{'ok' if c['pass'] else 'FAIL':4s}] {c['name']}: {value} {c['unit']} "
+                     f"(target {op} {c['target']:g})")
     return "\n".join(lines)
 
 
@@ -55,7 +56,8 @@ def _one_suite(name: str, quick: bool, factory=None) -> dict:
     try:
         result = run_suite(name, quick=quick, progress_factory=factory)
     except Exception as exc:   # a crash of one suite must not hide the others' results
-        result = {"suite": name, "pass": False, "quick": bool(quick), "cases": [], "error": f"{type(exc).__name__}: {exc}"}
+        result = {"suite": name, "pass": False, "quick": bool(quick), "cases": [],
+                  "error": f"{type(exc).__name__}: {exc}"}
     result["seconds"] = round(time.perf_counter() - t0, 1)
     return result
 
@@ -84,7 +86,8 @@ def _run_all(args, names, factory) -> Output:
                     by_name[name] = {"suite": name, "pass": False, "quick": bool(args.quick), "cases": [],
                                      "error": f"worker: {type(exc).__name__}: {exc}"}
                 r = by_name[name]
-                print(f"validate {name}: {'PASS' if r['pass'] else 'FAIL'} ({r.get('seconds', '?')} s)", file=sys.stderr)
+                print(f"validate {name}: {'PASS' if r['pass'] else 'FAIL'} ({r.get('seconds', '?')} s)",
+                      file=sys.stderr)
     results = [by_name[n] for n in names]
     crashed = [r["suite"] for r in results if r.get("error")]
     out = {"pass": all(r["pass"] for r in results), "quick": bool(args.quick), "suites": results,
