@@ -119,7 +119,8 @@ class BagWriter:
             raise BagError(f"bag storage {storage!r}: unknown; allowed: {', '.join(STORAGES)}")
         self.path = Path(path)
         if self.path.exists() and not replace:
-            raise BagError(f"{self.path}: exists already; remove it or choose another path (bags are never overwritten)")
+            raise BagError(f"{self.path}: exists already; remove it or choose another path "
+                           "(bags are never overwritten)")
         self.storage = storage
         self.replace = replace
         self._tmp: Path | None = None

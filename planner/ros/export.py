@@ -45,8 +45,10 @@ def write_trajectory_bag(traj, path: str | Path, *, start_s: float = 0.0, storag
     pos, vel, acc, eff = traj.positions, traj.velocities, traj.accelerations, traj.efforts
     point_type = rb.typestore().types["trajectory_msgs/msg/JointTrajectoryPoint"]
     f64 = rb._f64
-    points = [point_type(positions=f64(None if pos is None else pos[k]), velocities=f64(None if vel is None else vel[k]),
-                         accelerations=f64(None if acc is None else acc[k]), effort=f64(None if eff is None else eff[k]),
+    points = [point_type(positions=f64(None if pos is None else pos[k]),
+                         velocities=f64(None if vel is None else vel[k]),
+                         accelerations=f64(None if acc is None else acc[k]),
+                         effort=f64(None if eff is None else eff[k]),
                          time_from_start=rb.duration_msg(traj.time[k])) for k in range(len(traj.time))]
     jt = rb.msg("trajectory_msgs/msg/JointTrajectory", header=rb.header(t0, frame_id), joint_names=names, points=points)
     predicted = np.nan_to_num(np.asarray(traj.tip_predicted, dtype=float))
