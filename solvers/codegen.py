@@ -51,9 +51,10 @@ def library_path(tag: str) -> Path:
 
 
 def build_library(functions: list[ca.Function], tag: str, compiler: str,
-                  note: Callable[[str], None] = lambda message: None) -> Path:
-    """Generate C for ``functions``, compile it into the cached library of ``tag`` and return its
-    path. Raises OSError / subprocess.SubprocessError when compiling fails. The library appears
+                  note: Callable[[str], None] = lambda message: None, sources: tuple[Path, ...] = (),
+                  defines: tuple[str, ...] = ()) -> Path:
+    """Generate C for ``functions``, compile it with the hand-written ``sources`` (``defines``:
+    ``NAME=VALUE`` for them) into the cached library of ``tag`` and return its path. Raises OSError / subprocess.SubprocessError when compiling fails. The library appears
     atomically (temp file + rename), so concurrent builders never load a half-written file."""
     target = library_path(tag)
     with tempfile.TemporaryDirectory() as tmp:
@@ -63,7 +64,8 @@ def build_library(functions: list[ca.Function], tag: str, compiler: str,
         src = Path(cg.generate(tmp + os.sep))
         note(f"compiling {tag} ({src.stat().st_size / 1e6:.1f} MB of C, once; cached in {target.parent})")
         built = Path(tmp) / "lib.so"
-        subprocess.run([compiler, *FLAGS, "-fPIC", "-shared", str(src), "-o", str(built), "-lm"],
+        subprocess.run([compiler, *FLAGS, "-fPIC", "-shared", *(f"-D{d}" for d in defines), str(src),
+                        *map(str, sources), "-o", str(built), "-lm"],
                        check=True, capture_output=True, timeout=1800)
         target.parent.mkdir(parents=True, exist_ok=True)
         partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")

@@ -1,23 +1,25 @@
-"""The forward Newton solve of a collocation transcription with its hot loop in compiled code.
+"""The forward Newton solve of a collocation transcription with its loop in compiled code.
 
 A warm solve is a few chord steps w <- w - J^-1 G(w) with a factorisation from an earlier, nearby
 point. In the CasADi VM the residual costs ~200 us and the Python back-substitution of
-:class:`solvers.collocation.CondensedSolver` ~180 us per step; compiled, a whole step (residual,
-condensed back-substitution, update, max|G|) is one C call of a few tens of microseconds.
+:class:`solvers.collocation.CondensedSolver` ~180 us per step. Here the steps run in one C call
+(``solvers/chord.c``: condensed back-substitution, update, residual, max-norm test) against the
+residual CasADi generated to C into the same library; the Jacobian is generated too.
 
-Generated to C together (:mod:`solvers.codegen`): ``residual(w, p) -> G``, ``jacobian(w, p) ->
-(G, J)`` and ``step(w, G, p, F) -> (w - J(F)^-1 G, G there, its max-norm)``, where F is the
-condensed factor flattened (:class:`CondensedLayout`). The factor itself is LAPACK on the compiled
-Jacobian's nonzeros (:class:`CondensedSolver`): CasADi's generated dense inverse of a 57 x 57
-interval block costs ~1 ms, twelve of them more than a whole warm solve. Refactoring is rare
-when warm. :class:`CompiledNewton` reports non-convergence rather than trying harder; the caller
-then falls back to :class:`solvers.newton.NewtonSolver` (damped Newton) for that call.
+The factorisation itself (on a fresh Jacobian: rare when warm) is LAPACK on the Jacobian's
+nonzeros (:class:`CondensedSolver`), flattened by :class:`CondensedLayout` for the C code:
+CasADi's generated inverse of one 57 x 57 interval block alone costs ~1 ms. :class:`CompiledNewton`
+reports non-convergence rather than trying harder; the caller then falls back to
+:class:`solvers.newton.NewtonSolver` (damped Newton) for that call.
 """
 
 from __future__ import annotations
 
+import ctypes
+import hashlib
 import subprocess
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable
 
 import casadi as ca
@@ -29,71 +31,50 @@ from solvers import codegen
 from solvers.collocation import CondensedSolver, Transcription
 from solvers.errors import SolverError
 
-
-PARTS = ("residual", "jacobian", "step")
+CHORD_SOURCE = Path(__file__).with_name("chord.c")
+_SOURCE_DIGEST = hashlib.sha256(CHORD_SOURCE.read_bytes()).hexdigest()[:12]
+_P = ctypes.c_void_p
 
 
 class CondensedLayout:
-    """Where each block of the condensed factor F sits (column-major, as CasADi reshapes)."""
+    """Where each block of the condensed factor F sits (each block column-major), and the index
+    arrays chord.c reads (``dims``, ``idx``: see its header)."""
 
     def __init__(self, tr: Transcription):
-        self.K, self.ny = tr.intervals, tr.ny
-        self.cols_X = tr.y_index[:, 0, :]
-        self.cols_I = np.array([np.concatenate([tr.y_index[k, 1:, :].reshape(-1), tr.z_index[k].reshape(-1)])
-                                for k in range(self.K)])
-        self.mI = self.cols_I.shape[1]
-        K, ny, mI = self.K, self.ny, self.mI
-        self.shapes = [("Binv", K, mI, mI), ("M", K, mI, ny), ("Phi", K - 1, ny, ny), ("CI", K - 1, ny, mI),
-                       ("T", K, ny, ny), ("BXI", 1, ny, ny), ("BI", 1, ny, mI), ("Sinv", 1, ny, ny)]
-        self.size = sum(n * r * c for _, n, r, c in self.shapes)
-        # w = order[...] of the stacked (X_0, XI_0, X_1, XI_1, ...) vector
-        stacked = np.concatenate([np.concatenate([self.cols_X[k], self.cols_I[k]]) for k in range(K)])
-        self.order = np.argsort(stacked)
+        K, ny = tr.intervals, tr.ny
+        cols_X = tr.y_index[:, 0, :]
+        cols_I = np.array([np.concatenate([tr.y_index[k, 1:, :].reshape(-1), tr.z_index[k].reshape(-1)])
+                           for k in range(K)])
+        mI = cols_I.shape[1]
+        self.ny = ny
+        self.shapes = [("Binv", K), ("M", K), ("Phi", K - 1), ("CI", K - 1), ("T", K), ("BXI", 1), ("BI", 1),
+                       ("Sinv", 1)]
+        sizes = {"Binv": mI * mI, "M": mI * ny, "Phi": ny * ny, "CI": ny * mI, "T": ny * ny, "BXI": ny * ny,
+                 "BI": ny * mI, "Sinv": ny * ny}
+        self.size = sum(n * sizes[name] for name, n in self.shapes)
+        self.dims = np.array([tr.size, K, ny, mI], dtype=np.int64)
+        self.idx = np.concatenate([tr.rows_interval.reshape(-1), tr.rows_continuity.reshape(-1), tr.rows_bc,
+                                   cols_X.reshape(-1), cols_I.reshape(-1)]).astype(np.int64)
 
     def pack(self, blocks: dict[str, np.ndarray]) -> np.ndarray:
-        """F from (n, r, c) arrays of the blocks (each block column-major)."""
-        return np.concatenate([np.swapaxes(blocks[name][:n], 1, 2).reshape(-1) for name, n, *_ in self.shapes])
-
-    def symbols(self) -> dict[str, list]:
-        """One MX matrix input per block: the step reads F in place, no slicing copies."""
-        return {name: [ca.MX.sym(f"{name}{i}", r, c) for i in range(n)] for name, n, r, c in self.shapes}
-
-    def views(self, F: np.ndarray) -> list[np.ndarray]:
-        """The slices of F that back those inputs, in the same order."""
-        out, k = [], 0
-        for _, n, r, c in self.shapes:
-            out += [F[k + i * r * c:k + (i + 1) * r * c] for i in range(n)]
-            k += n * r * c
-        return out
-
-
-def _condensed_solve(tr: Transcription, lay: CondensedLayout, b: dict[str, list], R: ca.MX) -> ca.MX:
-    """J^-1 R from the condensed factor (the back-substitution of CondensedFactor.solve)."""
-    K = lay.K
-    a = [b["Binv"][k] @ R[tr.rows_interval[k].tolist()] for k in range(K)]
-    t = [ca.MX.zeros(lay.ny)]
-    for k in range(K - 1):
-        t.append(b["Phi"][k] @ t[k] + R[tr.rows_continuity[k].tolist()] - b["CI"][k] @ a[k])
-    x0 = b["Sinv"][0] @ (R[tr.rows_bc.tolist()] - b["BXI"][0] @ t[K - 1] - b["BI"][0] @ a[K - 1])
-    parts = []
-    for k in range(K):
-        X = b["T"][k] @ x0 + t[k]
-        parts += [X, b["M"][k] @ X + a[k]]
-    return ca.vertcat(*parts)[lay.order.tolist()]
+        """F from (n, r, c) arrays of the blocks."""
+        return np.concatenate([np.swapaxes(blocks[name][:n], 1, 2).reshape(-1) for name, n in self.shapes])
 
 
 def build_functions(tr: Transcription, n_params: int, name: str) -> list[ca.Function]:
-    """``{name}_residual``, ``{name}_jacobian`` and ``{name}_step`` (see the module docstring)."""
-    lay = CondensedLayout(tr)
-    w, G, p = ca.MX.sym("w", tr.size), ca.MX.sym("G", tr.size), ca.MX.sym("p", n_params)
-    blocks = lay.symbols()
-    F = [b for name, *_ in lay.shapes for b in blocks[name]]
-    G0 = tr.residual(w, p)
-    w_new = w - _condensed_solve(tr, lay, blocks, G)
-    G_new = tr.residual(w_new, p)
-    return [ca.Function(f"{name}_residual", [w, p], [G0, ca.mmax(ca.fabs(G0))]),
-            ca.Function(f"{name}_jacobian", [w, p], [tr.jacobian(w, p)[1]]),
-            ca.Function(f"{name}_step", [w, G, p, *F], [w_new, G_new, ca.mmax(ca.fabs(G_new))])]
+    """``{name}_residual`` (w, p) -> (G, max|G|) and ``{name}_jacobian`` (w, p) -> dG/dw."""
+    w, p = ca.MX.sym("w", tr.size), ca.MX.sym("p", n_params)
+    G = tr.residual(w, p)
+    return [ca.Function(f"{name}_residual", [w, p], [G, ca.mmax(ca.fabs(G))]),
+            ca.Function(f"{name}_jacobian", [w, p], [tr.jacobian(w, p)[1]])]
+
+
+def build(functions: list[ca.Function], tag: str, compiler: str,
+          note: Callable[[str], None] = lambda message: None) -> Path:
+    """The library of ``functions`` (the first one the residual) with chord.c bound to it."""
+    residual = functions[0].name()
+    return codegen.build_library(functions, tag, compiler, note, (CHORD_SOURCE,),
+                                 (f"RESIDUAL={residual}", f"RESIDUAL_WORK={residual}_work"))
 
 
 @dataclass
@@ -106,22 +87,27 @@ class CompiledResult:
 
 
 class CompiledNewton:
-    """Chord-Newton on the compiled functions of :func:`build_functions` (usually loaded from a
-    compiled library), called through fixed numpy buffers. The factor last copied into the step's
-    input is not copied again, so a warm solve that keeps its factor moves only w and G."""
+    """Chord-Newton with the loop in C. ``residual`` and ``jacobian`` as :func:`build_functions`
+    makes them (the residual loaded from ``library``, which also holds chord.c; the Jacobian
+    compiled or not), called through fixed numpy buffers. The factor last copied into its buffer is
+    not copied again, so a warm solve that keeps its factor costs one C call."""
 
-    def __init__(self, tr: Transcription, residual: ca.Function, jacobian: ca.Function, step: ca.Function):
+    def __init__(self, tr: Transcription, residual: ca.Function, jacobian: ca.Function, library: Path):
         self.layout = CondensedLayout(tr)
         self.condensed = CondensedSolver(tr, jacobian.sparsity_out(0))
         n = tr.size
         self.w, self.G, self.p = np.zeros(n), np.zeros(n), np.zeros(residual.nnz_in(1))
-        self.F = np.zeros(self.layout.size)
-        self.norm, self.Jnz = np.zeros(1), np.zeros(jacobian.nnz_out(0))
-        self.w_new, self.G_new, self.norm_new = np.zeros(n), np.zeros(n), np.zeros(1)
+        self.F, self.norm, self.Jnz = np.zeros(self.layout.size), np.zeros(1), np.zeros(jacobian.nnz_out(0))
+        self.status = np.zeros(1, dtype=np.int32)
         self._buffers: list = []   # each trigger needs its buffer alive
         self._residual = self._bind(residual, (self.w, self.p), (self.G, self.norm))
         self._jacobian = self._bind(jacobian, (self.w, self.p), (self.Jnz,))
-        self._step = self._bind(step, (self.w, self.G, self.p, *self.layout.views(self.F)), (self.w_new, self.G_new, self.norm_new))
+        chord = ctypes.CDLL(str(library)).crp_chord
+        chord.argtypes = [_P, _P, _P, _P, _P, _P, _P, ctypes.c_double, ctypes.c_int, _P]
+        chord.restype = ctypes.c_int
+        self._chord = chord
+        self._pointers = [a.ctypes.data for a in (self.p, self.w, self.G, self.norm, self.F, self.layout.dims,
+                                                   self.layout.idx)]
         self._loaded: np.ndarray | None = None
 
     def _bind(self, fun: ca.Function, args: tuple, outs: tuple):
@@ -156,12 +142,10 @@ class CompiledNewton:
         self.w[:] = w0
         self.p[:] = p
         self._residual()
-        norm, fresh = float(self.norm[0]), False
-        for it in range(max_iter + 1):
-            if norm <= tol:
-                return CompiledResult(self.w.copy(), True, it, norm, factor)
-            if not np.isfinite(norm) or it == max_iter:
-                break
+        iterations, fresh = 0, False
+        while iterations < max_iter and np.isfinite(self.norm[0]):
+            if self.norm[0] <= tol:
+                return CompiledResult(self.w.copy(), True, iterations, float(self.norm[0]), factor)
             if factor is None:
                 factor, fresh = self.factor_here(), True
                 if factor is None:
@@ -169,19 +153,17 @@ class CompiledNewton:
             if factor is not self._loaded:
                 self.F[:] = factor
                 self._loaded = factor
-            self._step()
-            norm_new = float(self.norm_new[0])
-            if norm_new < norm:
-                self.w[:] = self.w_new
-                self.G[:] = self.G_new
-                if not norm_new < 0.25 * norm:
-                    factor = None
-                norm, fresh = norm_new, False
-            elif fresh:
+            steps = self._chord(*self._pointers, tol, max_iter - iterations, self.status.ctypes.data)
+            if steps < 0:
                 break
-            else:
-                factor = None
-        return CompiledResult(self.w.copy(), False, max_iter, norm, None)
+            iterations += steps
+            status = int(self.status[0])
+            if status == 0:
+                return CompiledResult(self.w.copy(), True, iterations, float(self.norm[0]), factor)
+            if status == 3 or (status == 1 and steps == 0 and fresh):
+                break
+            factor, fresh = None, False
+        return CompiledResult(self.w.copy(), False, iterations, float(self.norm[0]), None)
 
 
 def load_compiled(tr: Transcription, n_params: int, key: str, required: bool,
@@ -189,7 +171,7 @@ def load_compiled(tr: Transcription, n_params: int, key: str, required: bool,
     """The compiled solver of ``tr`` from the library cached under ``key``, generated and compiled
     first when absent (a minute for a rod; ``note`` is told before). None when that is not
     possible (no compiler, a failed build); with ``required`` a :class:`SolverError` instead."""
-    tag = f"newton_{key}"
+    tag = f"newton_{codegen.cache_key(key, _SOURCE_DIGEST)}"
     path = codegen.library_path(tag)
     try:
         if not path.is_file():
@@ -198,10 +180,10 @@ def load_compiled(tr: Transcription, n_params: int, key: str, required: bool,
                 if required:
                     raise SolverError("the compiled solver needs a C compiler ($CC, cc or gcc); none found")
                 return None
-            codegen.build_library(build_functions(tr, n_params, tag), tag, compiler, note)
-        functions = codegen.load_library(path, [f"{tag}_{part}" for part in PARTS])
+            build(build_functions(tr, n_params, tag), tag, compiler, note)
+        functions = codegen.load_library(path, [f"{tag}_residual", f"{tag}_jacobian"])
+        return CompiledNewton(tr, functions[f"{tag}_residual"], functions[f"{tag}_jacobian"], path)
     except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
         if required:
             raise SolverError(f"the compiled solver could not be built or loaded: {str(exc).splitlines()[0]}") from None
         return None
-    return CompiledNewton(tr, *(functions[f"{tag}_{part}"] for part in PARTS))

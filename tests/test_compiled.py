@@ -1,8 +1,9 @@
 """The compiled forward statics (solvers.compiled_newton behind CosseratModel(compiled=...)) agrees
 with the Python Newton, is keyed by what the code bakes in, and never needs a compiler to work.
 
-The agreement tests run the very functions that are generated to C in CasADi's VM (same graph,
-no minute of compiling); one test compiles a small rod (degree-1 Kirchhoff) to check the cache."""
+The agreement tests compile the residual and chord.c only (seconds, kept in the user's cache like
+the real libraries) and take the Jacobian from CasADi's VM, which is the same graph the real
+library compiles; a slow test builds a whole library (degree-1 Kirchhoff rod) in a fresh cache."""
 
 from __future__ import annotations
 
@@ -15,13 +16,22 @@ from robots.description import load_dict, load_robot, parse_toml, resolve
 from robots.models import get_model
 from robots.models.loads import Loads, PointLoad
 from solvers import codegen
-from solvers.compiled_newton import CompiledNewton, build_functions
+from solvers.compiled_newton import CompiledNewton, build, build_functions
 from solvers.errors import SolverError
 
+needs_compiler = pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler ($CC, cc or gcc)")
 
-def _attach_vm(model, stations=()):
+
+def _attach_compiled(model, stations=()):
+    """The compiled solver with a compiled residual and the VM's Jacobian."""
     prob = model.problem(stations)
-    prob.compiled = CompiledNewton(prob.tr, *build_functions(prob.tr, prob.P.size, "rod"))
+    tag = f"test_residual_{codegen.cache_key(prob.code_key(), 'residual only')}"
+    residual, jacobian = build_functions(prob.tr, prob.P.size, tag)
+    path = codegen.library_path(tag)
+    if not path.is_file():
+        build([residual], tag, codegen.find_compiler())
+    prob.compiled = CompiledNewton(prob.tr, codegen.load_library(path, [residual.name()])[residual.name()],
+                                   jacobian, path)
     return prob
 
 
@@ -39,10 +49,11 @@ def _agree(model, reference, u, **options):
 def seed001_pair():
     robot = load_robot("seed001-tdcr")
     model, reference = get_model("cosserat", robot), get_model("cosserat", robot)
-    _attach_vm(model)
+    _attach_compiled(model)
     return model, reference
 
 
+@needs_compiler
 def test_compiled_path_matches_fallback_seed001(seed001_pair):
     model, reference = seed001_pair
     for u in ([3.0, 0.2, 0.2, 0.2], [0.2, 2.0, 0.2, 1.0], [1.0, 1.0, 0.2, 0.2], [0.2, 0.2, 4.0, 0.5]):
@@ -52,12 +63,13 @@ def test_compiled_path_matches_fallback_seed001(seed001_pair):
         _agree(model, reference, np.array([3.0 - t, 0.2 + t, 0.2, 0.2 + 0.5 * t]))
 
 
+@needs_compiler
 def test_compiled_path_matches_fallback_rao2021_tip_load():
     robot = load_robot("rao2021-tdcr")
     L = robot.length
     model = get_model("cosserat", robot, load_stations=(L,))
     reference = get_model("cosserat", robot, load_stations=(L,))
-    _attach_vm(model, (L,))
+    _attach_compiled(model, (L,))
     loads = Loads(points=(PointLoad(L, force=(0.0, 0.3, -0.2)),))
     lo, hi = model.actuator_bounds()
     u0 = np.clip(np.array([2.0, 0.1, 0.1, 0.1, 1.5, 0.1]), lo, hi)
@@ -66,6 +78,7 @@ def test_compiled_path_matches_fallback_rao2021_tip_load():
         _agree(model, reference, np.clip(u0 + np.array(du), lo, hi), loads=loads)
 
 
+@needs_compiler
 def test_unconverged_compiled_solve_falls_back(seed001_pair):
     model, _ = seed001_pair
     prob = model.problem()
@@ -83,10 +96,11 @@ def test_cache_key_follows_the_description():
     same = load_dict(copy.deepcopy(data))
     data["tendons"][0]["offset"] = 1.01 * data["tendons"][0]["offset"]
     changed = load_dict(data)
-    key = get_model("cosserat", robot).problem().code_key()
-    assert get_model("cosserat", same).problem().code_key() == key
-    assert get_model("cosserat", changed).problem().code_key() != key
-    assert get_model("cosserat", robot, degree=2).problem().code_key() != key
+    small = {"degree": 1, "variant": "kirchhoff"}
+    key = get_model("cosserat", robot, **small).problem().code_key()
+    assert get_model("cosserat", same, **small).problem().code_key() == key
+    assert get_model("cosserat", changed, **small).problem().code_key() != key
+    assert get_model("cosserat", robot, degree=2, variant="kirchhoff").problem().code_key() != key
     assert codegen.cache_key("x") != codegen.cache_key("y")
 
 
@@ -104,7 +118,7 @@ def test_fallback_without_compiler(tmp_path, monkeypatch):
 
 
 @pytest.mark.slow  # compiles a small rod: about 20 s on a quiet 2-core machine
-@pytest.mark.skipif(codegen.find_compiler() is None, reason="no C compiler ($CC, cc or gcc)")
+@needs_compiler
 def test_compiled_library_is_built_once_and_agrees(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("CRP_CACHE_DIR", str(tmp_path))
     robot = load_robot("seed001-tdcr")
