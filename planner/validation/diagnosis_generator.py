@@ -25,7 +25,9 @@ calibration_offset      per-tendon encoder zero (shared slack loop   one offset 
 Every case also has marker noise, an unknown registration of the tracker, a wrong backbone
 stiffness (and tendon stiffness) in the description, and a marker-offset error.
 The protocol: ramps up and down of every tendon, pairs, all-three pulls, circles, holds, two
-mounts and replicates (``rich``), or loading-only ramps on one mount (``poor``).
+mounts and replicates (``rich``), loading-only ramps on one mount (``poor``), or the rich trials at a
+small amplitude on one mount (``weak``). Every case has a role: ``tuning`` (the seeds issue 10 was
+tuned on) or ``test`` (disjoint seeds, the ones ``crp validate diagnosis`` reports).
 
 This generator was written beside the effect library, by the same authors and to test it: its
 formulations differ on purpose, but it is not an independent reference of the physics (no
@@ -55,6 +57,8 @@ K_TENDON = 3000.0
 DISK_MASS = 0.00025
 ANGLES = [0.0, 2 * math.pi / 3, 4 * math.pi / 3, math.pi / 3, math.pi, 5 * math.pi / 3]
 MOUNTS = {"horizontal": (0.0, -9.81, 0.0), "hanging": (0.0, 0.0, 9.81)}
+WEAK_SCALE = 0.12            # the ``weak`` protocol: the rich one at this share of the amplitude, one mount
+TEST_SEED_BASE = 200000      # test seeds: the tuning seed + this (the tuning seeds are those issue 10 was tuned on)
 
 
 def description_toml(name: str = "gen-tdcr") -> str:
@@ -269,9 +273,10 @@ def _ramp(n: int, which: list[int], amp: float, steps: int, hold: int) -> np.nda
 
 
 def protocol(kind: str = "rich", steps: int = 6) -> list[TrialPlan]:
-    """Trials of a recording session (commands only)."""
+    """Trials of a recording session (commands only): ``rich``, ``poor`` (loading-only ramps on
+    one mount) or ``weak`` (the rich trials on one mount at WEAK_SCALE of the amplitude)."""
     n = len(ANGLES)
-    amp = [0.006, 0.006, 0.006, 0.008, 0.008, 0.008]
+    amp = [a * (WEAK_SCALE if kind == "weak" else 1.0) for a in (0.006, 0.006, 0.006, 0.008, 0.008, 0.008)]
     plans: list[TrialPlan] = []
     mounts = list(MOUNTS) if kind == "rich" else ["horizontal"]
     for mount in mounts:
@@ -361,6 +366,11 @@ class Case:
     noise: float = 1.5e-4
     truth: Truth | None = None
     info: dict = field(default_factory=dict)
+    role: str = "tuning"
+
+    @property
+    def noise_floor_m(self) -> float:
+        return self.noise * math.sqrt(3)
 
 
 def make_truth(effects: tuple[str, ...], rng: np.random.Generator) -> Truth:
@@ -480,6 +490,16 @@ def simulate(case: Case, out: str | Path) -> Path:
     return out
 
 
+def _seeded(cases: list[Case], role: str) -> list[Case]:
+    """The cases with their role; test seeds are disjoint from the tuning seeds."""
+    for c in cases:
+        c.role = role
+        if role == "test":
+            c.seed += TEST_SEED_BASE
+            c.name = f"test-{c.name}"
+    return cases
+
+
 def single_cases(seeds: range | list[int] = range(1), protocol_kind: str = "rich", steps: int = 6) -> list[Case]:
     return [Case(f"{e}-{s}", (e,), seed=1000 * k + s, protocol=protocol_kind, steps=steps)
             for k, e in enumerate(EFFECTS) for s in seeds]
@@ -501,56 +521,33 @@ def outside_cases(seeds=range(1)) -> list[Case]:
     return [Case(f"{OUTSIDE}-{s}", (OUTSIDE,), seed=95000 + s) for s in seeds]
 
 
-# ---------------------------------------------------------------------------------------------
-# statistics over many cases (slow test and `crp validate diagnosis`)
+def weak_cases() -> list[Case]:
+    """A protocol too weak for some effects, with loading and unloading (so matched pairs exist):
+    whether it shows the effect is judged from the data (:func:`signature_m`)."""
+    return [Case(f"weak-{e}-0", (e,), seed=97000 + k, protocol="weak") for k, e in enumerate(("backlash", "creep"))]
 
 
-def case_set(quick: bool = False) -> list[Case]:
-    """Singles (every library effect), pairs, no-effect, out-of-library and poor-protocol cases."""
+def case_set(role: str = "test", quick: bool = False) -> list[Case]:
+    """Singles (every library effect), pairs, no-effect, out-of-library and weak-protocol cases of
+    one role; ``tuning`` are the seeds the diagnosis was tuned on, ``test`` disjoint ones."""
     if quick:
-        # singles spread across the library (4 of 7: the quick run of `crp validate --all` has 10 min)
         singles = single_cases([0])
-        return ([singles[i] for i in (0, 2, 4, 6)] + [pair_cases([0])[i] for i in (1, 3)] + none_cases([0])
-                + outside_cases([0])
-                + [Case("poor-backlash-0", ("backlash",), seed=97000, protocol="poor", steps=4)])
-    return (single_cases([0, 1, 2]) + pair_cases([0, 1]) + none_cases([0, 1, 2]) + outside_cases([0, 1, 2])
-            + [Case(f"poor-{e}-0", (e,), seed=97000 + k, protocol="poor", steps=4)
-               for k, e in enumerate(("backlash", "gravity"))])
+        cases = [singles[i] for i in (1, 4)] + none_cases([0]) + weak_cases()[:1]
+    else:
+        cases = single_cases([0, 1]) + pair_cases([0]) + none_cases([0, 1]) + outside_cases([0, 1]) + weak_cases()
+    return _seeded(cases, role)
 
 
-def run_statistics(root: str | Path, quick: bool = False, progress=None) -> dict:
-    """Simulate and diagnose every case; rates for each target of issue 10."""
-    from planner.diagnosis import diagnose
+def signature_m(case: Case, root: str | Path) -> float:
+    """RMS marker difference (m) the case's hidden effects make on its own protocol, noise-free:
+    how far the data can show them (the same truth, registration and protocol without them)."""
+    from planner.datasets import read_dataset
 
-    rows = []
-    for case in case_set(quick):
-        path = simulate(case, Path(root) / case.name)
-        d = diagnose(path).data
-        found = [e["name"] for e in d["effects"]]
-        floor = d["baseline"]["noise_floor_m"]
-        rows.append({"case": case.name, "truth": list(case.effects), "protocol": case.protocol, "found": found,
-                     "verdict": d["verdict"], "coverage": d["coverage"]["rating"],
-                     "confident": [e["name"] for e in d["effects"] if e["confidence"] == "confident"],
-                     "before_m": d["baseline"]["heldout_rmse_m"], "after_m": d["residual_rmse_m"], "floor_m": floor,
-                     "after_over_floor": d["residual_rmse_m"] / floor})
-        if progress:
-            progress(case.name)
-    rich = [r for r in rows if r["protocol"] == "rich"]
-    single = [r for r in rich if len(r["truth"]) == 1 and r["truth"][0] in EFFECTS]
-    pairs = [r for r in rich if len(r["truth"]) == 2]
-    none = [r for r in rich if not r["truth"]]
-    outside = [r for r in rich if r["truth"] == [OUTSIDE]]
-    poor = [r for r in rows if r["protocol"] == "poor"]
-    right = [r for r in single if r["found"] == r["truth"]]
-    return {
-        "cases": rows,
-        "single_right_pct": 100.0 * len(right) / max(1, len(single)),
-        "single_named_pct": 100.0 * sum(r["truth"][0] in r["found"] for r in single) / max(1, len(single)),
-        "pair_exact_pct": 100.0 * sum(sorted(r["found"]) == sorted(r["truth"]) for r in pairs) / max(1, len(pairs)),
-        "none_claims": sum(len(r["found"]) for r in none),
-        "outside_confident_wrong": sum(len(r["confident"]) for r in outside),
-        "worst_after_over_floor": max((r["after_over_floor"] for r in right), default=float("nan")),
-        "poor_reported_no_gap": sum(r["verdict"] == "no-gap" or r["coverage"] != "poor" for r in poor),
-        "counts": {"single": len(single), "pairs": len(pairs), "none": len(none), "outside": len(outside),
-                   "poor": len(poor)},
-    }
+    full = make_truth(case.effects, np.random.default_rng(case.seed))
+    bare = Truth(stiffness=full.stiffness, k_tendon=full.k_tendon)
+    ys = []
+    for tag, truth in (("with", full), ("without", bare)):
+        ds = read_dataset(simulate(Case(case.name, case.effects, case.seed, case.protocol, case.steps, 0.0, truth),
+                                   Path(root) / f"{case.name}-{tag}"))
+        ys.append(np.concatenate([ds.markers[m] for m in sorted(ds.markers)], axis=1))
+    return float(np.sqrt(np.mean(np.sum((ys[0] - ys[1]).reshape(len(ys[0]), -1, 3) ** 2, axis=2))))

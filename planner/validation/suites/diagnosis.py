@@ -1,47 +1,150 @@
-"""``crp validate diagnosis``: the sim-to-real diagnosis on recordings whose effect is withheld.
+"""``crp validate diagnosis``: the sim-to-real diagnosis on recordings whose effect is withheld,
+from two generators, statistics on test seeds only.
 
-Independent reference: none fully independent. The recordings come from a generator whose effects
-are formulated differently from the effect library the diagnosis searches (never the library's own
-forward model), but it was written beside that library (see
-:mod:`planner.validation.diagnosis_generator`): this checks the search, not the physics.
+Independent reference, and how far it is independent:
 
-The generator is a discrete-disk robot (friction as a stick band at every disk, a soft-mesh
-backlash, a two-term Prony creep, link-wise compression, ...) with marker noise, tracker
-registration, stiffness errors and a rich protocol, plus no-effect, paired, out-of-library and
-poor-protocol cases. Targets (issue 10): the right effect named in >= 90 % of single-effect cases,
-the exact pair in >= 75 %, no effect claimed on no-effect cases, no confident wrong name on the
-out-of-library case, after-error within 1.5 x the noise floor where the right effect was found,
-and a poor protocol reported as poor coverage. ``--quick``: one case of each kind.
+* ``disk`` (:mod:`planner.validation.diagnosis_generator`): a discrete-disk robot with its own
+  effect forms, written beside the effect library by the same authors; its tuning seeds are the
+  ones the diagnosis's thresholds were set on (issue 10). It checks the search, not the physics.
+* ``independent`` (:mod:`planner.validation.independent_generator`): the product's Cosserat rod
+  (not the diagnosis's constant-curvature kernel) with effects in other forms (Dahl friction,
+  soft gear play and a tension dead band, hardening tendon stretch, a two-time-constant Maxwell
+  chain), both actuation modes, and a rig's nuisance (AR(1) noise, missing markers, a fractional
+  tracker lag, registration, stiffness errors). Not independent: the Cosserat code is the
+  product's own and the same team wrote it; no measured robot stands behind either generator.
+
+Every recording carries its seed and role (``tuning`` or ``test``); the suite simulates and
+diagnoses the *test* seeds of both generators (68 recordings; the tuning seeds are for whoever
+tunes thresholds: ``case_set("tuning")`` of each generator) and reports per generator the targets
+of issue 14: single effect named exactly, pairs exact, no-effect claims, out-of-library wrong names
+(tentative ones count), the test RMSE after / the generator's true noise floor where the right
+effects are named, ambiguity sets holding the truth; plus a weak protocol judged from the data
+(the effect's noise-free signature on that protocol), not from the absence of matched pairs.
+``--quick``: 8 recordings drawn across both generators.
 """
 
 from __future__ import annotations
 
 import tempfile
+from pathlib import Path
+
+import numpy as np
 
 from planner.validation import case, suite_result
-from planner.validation import diagnosis_generator as gen
+from planner.validation import diagnosis_generator as disk
+from planner.validation import independent_generator as indep
 
 SUITE = "diagnosis"
-SUMMARY = "sim-to-real diagnosis on generated recordings with a withheld effect (issue 10 targets)"
+SUMMARY = "sim-to-real diagnosis on withheld-effect recordings of two generators, test seeds (issue 14 targets)"
+GENERATORS = {"disk": disk, "independent": indep}
+LIBRARY = set(disk.EFFECTS)
+WITHIN = 1.3              # after / floor counted as closed
+SHOWN = 2.0               # a weak protocol shows an effect when its signature exceeds this x the floor
+
+
+def diagnose_case(generator: str, c, root: str | Path) -> dict:
+    """Simulate one case, diagnose it, and keep what the statistics need."""
+    from planner.diagnosis import diagnose
+
+    mod = GENERATORS[generator]
+    try:
+        d = diagnose(mod.simulate(c, Path(root) / c.name)).data
+    except Exception as exc:                     # counted as a wrong answer, never as "no claim"
+        return {"generator": generator, "case": c.name, "seed": c.seed, "role": c.role, "truth": sorted(c.effects),
+                "protocol": c.protocol, "found": ["<error>"], "confident": [], "ambiguity_sets": [],
+                "coverage": "error", "not_excited": [], "after_over_floor": float("inf"), "signature_m": 0.0,
+                "floor_m": c.noise_floor_m, "error": f"{type(exc).__name__}: {exc}"}
+    row = {"generator": generator, "case": c.name, "seed": c.seed, "role": c.role, "truth": sorted(c.effects),
+           "actuation": getattr(c, "actuation", "displacement"), "protocol": c.protocol,
+           "found": sorted(e["name"] for e in d["effects"]),
+           "confident": sorted(e["name"] for e in d["effects"] if e["confidence"] == "confident"),
+           "ambiguity_sets": [sorted({e["name"], *e.get("ambiguous_with", [])}) for e in d["effects"]
+                              if e.get("ambiguous_with")],
+           "verdict": d["verdict"], "coverage": d["coverage"]["rating"],
+           "not_excited": list(d["coverage"].get("not_excited", [])),
+           "before_m": d["baseline"]["heldout_rmse_m"], "after_m": d["residual_rmse_m"],
+           "floor_m": c.noise_floor_m, "diagnosis_floor_m": d["baseline"]["noise_floor_m"],
+           "after_over_floor": d["residual_rmse_m"] / c.noise_floor_m}
+    if c.protocol == "weak":
+        row["signature_m"] = mod.signature_m(c, Path(root) / "signatures")
+    return row
+
+
+def _pct(hits: int, n: int) -> float:
+    return 100.0 * hits / n if n else float("nan")
+
+
+def statistics(rows: list[dict]) -> dict:
+    """The issue-14 rates over rows of one generator (test rows only)."""
+    rows = [r for r in rows if r["role"] == "test"]
+    rich = [r for r in rows if r["protocol"] == "rich"]
+    single = [r for r in rich if len(r["truth"]) == 1 and r["truth"][0] in LIBRARY]
+    pairs = [r for r in rich if len(r["truth"]) == 2]
+    none = [r for r in rich if not r["truth"]]
+    outside = [r for r in rich if r["truth"] and not set(r["truth"]) <= LIBRARY]
+    right = [r for r in single + pairs if r["found"] == r["truth"]]
+    sets = [(s, r["truth"]) for r in rich for s in r["ambiguity_sets"]]
+    weak = [r for r in rows if r["protocol"] == "weak"]
+    shown = [r["signature_m"] > SHOWN * r["floor_m"] for r in weak]
+    return {
+        "counts": {"single": len(single), "pairs": len(pairs), "none": len(none), "outside": len(outside),
+                   "right": len(right), "ambiguity_sets": len(sets), "weak": len(weak)},
+        "single_exact_pct": _pct(sum(r["found"] == r["truth"] for r in single), len(single)),
+        "single_named_pct": _pct(sum(r["truth"][0] in r["found"] for r in single), len(single)),
+        "pair_exact_pct": _pct(sum(r["found"] == r["truth"] for r in pairs), len(pairs)),
+        "none_claims": sum(len(r["found"]) for r in none),
+        "outside_clean_pct": _pct(sum(not r["found"] for r in outside), len(outside)),
+        "right_within_pct": _pct(sum(r["after_over_floor"] <= WITHIN for r in right), len(right)),
+        "right_median_after_over_floor": float(np.median([r["after_over_floor"] for r in right])) if right
+        else float("nan"),
+        "ambiguity_truth_in_set_pct": _pct(sum(set(t) <= set(s) for s, t in sets), len(sets)),
+        # a protocol that shows the effect must get it named; one that does not must say so
+        "weak_disagreements": sum((r["truth"][0] not in r["found"] or r["coverage"] == "poor") if ok else
+                                  (r["coverage"] != "poor" and r["truth"][0] not in r["not_excited"])
+                                  for r, ok in zip(weak, shown)),
+    }
+
+
+def target_rows(generator: str, s: dict) -> list[dict]:
+    """The issue's targets as case() rows for one generator's statistics."""
+    c = s["counts"]
+    g = f"[{generator}]"
+    return [
+        case(f"{g} single hidden effect named exactly ({c['single']} test cases)", s["single_exact_pct"], "%", 95.0,
+             "higher", named_among_others_pct=s["single_named_pct"]),
+        case(f"{g} two hidden effects: exactly the pair ({c['pairs']} test cases)", s["pair_exact_pct"], "%", 85.0,
+             "higher"),
+        case(f"{g} no hidden effect: effects claimed ({c['none']} test cases)", s["none_claims"], "effects", 0.0,
+             "lower"),
+        case(f"{g} effect outside the library: no wrong name, tentative or confident ({c['outside']} test cases)",
+             s["outside_clean_pct"], "%", 90.0, "higher"),
+        case(f"{g} right effects named: test RMSE after <= {WITHIN} x noise floor ({c['right']} cases)",
+             s["right_within_pct"], "%", 80.0, "higher", median_after_over_floor=s["right_median_after_over_floor"]),
+        case(f"{g} ambiguity sets that hold the truth ({c['ambiguity_sets']} sets; none given fails)",
+             s["ambiguity_truth_in_set_pct"], "%", 95.0, "higher"),
+    ] + ([case(f"{g} weak protocol judged from the data (signature vs {SHOWN} x floor): coverage disagrees "
+               f"({c['weak']} cases)", s["weak_disagreements"], "cases", 0.0, "lower")] if c["weak"] else [])
+
+
+def recordings(quick: bool = False) -> list[tuple[str, object]]:
+    """(generator, case) of the test seeds, both generators (quick: a subset across both)."""
+    return [(g, c) for g, mod in GENERATORS.items() for c in mod.case_set("test", quick=quick)]
 
 
 def run(progress_factory=None, quick: bool = False) -> dict:
-    n = len(gen.case_set(quick))
-    bar = progress_factory(n, "diagnosis cases") if progress_factory else None
+    todo = recordings(quick)
+    bar = progress_factory(len(todo), "diagnosis recordings") if progress_factory else None
+    rows = []
     with tempfile.TemporaryDirectory(prefix="crp-diagnosis-") as tmp:
-        s = gen.run_statistics(tmp, quick=quick, progress=(lambda name: bar.update(1, name)) if bar else None)
+        for g, c in todo:
+            rows.append(diagnose_case(g, c, tmp))
+            if bar:
+                bar.update(1, c.name)
     if bar:
         bar.close()
-    c = s["counts"]
-    cases = [
-        case(f"single hidden effect: exactly the right effect named ({c['single']} cases)", s["single_right_pct"], "%",
-             90.0, "higher", named_among_others_pct=s["single_named_pct"]),
-        case(f"two hidden effects: exactly the pair named ({c['pairs']} cases)", s["pair_exact_pct"], "%", 75.0, "higher"),
-        case(f"no hidden effect: effects claimed ({c['none']} cases)", s["none_claims"], "effects", 0.0, "lower"),
-        case(f"effect outside the library: confident wrong names ({c['outside']} cases)", s["outside_confident_wrong"],
-             "effects", 0.0, "lower"),
-        case("right effect found: worst test RMSE after / noise floor", s["worst_after_over_floor"], "x", 1.5, "lower"),
-        case(f"poor protocol (loading only, one mount): reported as no gap or not as poor coverage ({c['poor']} cases)",
-             s["poor_reported_no_gap"], "cases", 0.0, "lower"),
-    ]
-    return suite_result(SUITE, cases, runs=s["cases"])
+    cases, stats = [], {}
+    for g in GENERATORS:
+        stats[g] = statistics([r for r in rows if r["generator"] == g])
+        cases += target_rows(g, stats[g])
+    return suite_result(SUITE, cases, runs=rows, statistics=stats, quick=quick,
+                        seeds={g: sorted(r["seed"] for r in rows if r["generator"] == g) for g in GENERATORS})
