@@ -48,7 +48,6 @@ import numpy as np
 from planner.datasets.format import Dataset, Marker, Meta, Mount, Trial, write_dataset
 from planner.validation import diagnosis_generator as disk
 
-GENERATOR = "independent"
 EFFECTS = disk.EFFECTS
 OUTSIDE = ("tether", "drift")
 TENSION_EFFECTS = tuple(e for e in EFFECTS if e != "tendon_elasticity")   # a tension drive has no stretch
