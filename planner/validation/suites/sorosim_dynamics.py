@@ -10,7 +10,9 @@ not write; :func:`planner.validation.elastica_replay.release`): settled from str
 holding wrenches, released, Kelvin-Voigt bending and torsion damping added implicitly. Its 20
 free elements leave a mesh error of ~0.8 % L, so it runs on 20 and 40 free elements and the
 positions are Richardson-extrapolated (second order in the element length); the explicit steps
-(PyElastica's stability limit) make it the expensive part, so it runs on a subset (below).
+(PyElastica's stability limit) make it the expensive part, so it runs on a subset: tests 1, 5, 9
+of each rod over the first 1 s (the fast transient after release, where the two engines differ
+most) in the full run, TPU test 1 over 0.3 s in ``--quick``.
 
 Per test: RMS and max over time of the position error, as % of the rod length; the table reports
 the worst test of each rod. The reference stores positions to 0.1 mm (~0.02 % of L).
@@ -136,8 +138,9 @@ def run(progress_factory=None, quick: bool = False) -> dict:
             cases.append(case(f"{rod} rod: {label} position error, worst of {len(mine)} tests", worst[key],
                               "% of length", TARGET, "lower", test=worst["test"]))
     # the PyElastica cross-check: explicit steps cost ~0.1-0.3 ms each, 1e5 per simulated second
-    subset = {"tpu": (1,)} if quick else {"steel": (1, 4, 7, 10), "tpu": (1, 4, 7, 10)}
-    window = 0.3 if quick else 2.0
+    # measured (loaded 2-core host): TPU test 1 over 0.3 s 0.21 % L (53 s), steel test 1 0.15 % L (523 s)
+    subset = {"tpu": (1,)} if quick else {"steel": (1, 5, 9), "tpu": (1, 5, 9)}
+    window = 0.3 if quick else 1.0
     elastica_rows = []
     for rod, picked in subset.items():
         robot = load_robot(ROD_FILES[rod][1])
