@@ -61,7 +61,8 @@ class ZenohOptions:
                 raise RequestError(f"--{name.replace('_', '-')}: {path}: no such file")
         if uses_tls and not self.tls_ca and not self.config_file:
             raise RequestError("tls/ endpoint: give --tls-ca (the CA that signed the peer's certificate)")
-        if any(e.startswith("tls/") for e in self.listen) and not (self.tls_cert and self.tls_key) and not self.config_file:
+        if (any(e.startswith("tls/") for e in self.listen) and not (self.tls_cert and self.tls_key)
+                and not self.config_file):
             raise RequestError("listening on tls/: give --tls-cert and --tls-key")
         if self.mtls and not (self.tls_cert and self.tls_key):
             raise RequestError("--mtls: give --tls-cert and --tls-key (this side's certificate)")
@@ -126,7 +127,8 @@ def add_arguments(parser, *, default_mode: str = AUTO) -> None:
     g.add_argument("--tls-ca", help="CA certificate (PEM) that signed the peers' certificates [$CRP_TLS_CA]")
     g.add_argument("--tls-cert", help="this side's certificate (PEM) [$CRP_TLS_CERT]")
     g.add_argument("--tls-key", help="this side's private key (PEM) [$CRP_TLS_KEY]")
-    g.add_argument("--mtls", action="store_true", default=None, help="mutual TLS: require client certificates [$CRP_TLS_MTLS]")
+    g.add_argument("--mtls", action="store_true", default=None,
+                   help="mutual TLS: require client certificates [$CRP_TLS_MTLS]")
     g.add_argument("--zenoh-config", help="base zenoh JSON5 configuration file [$CRP_ZENOH_CONFIG]")
 
 

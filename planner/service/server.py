@@ -103,7 +103,8 @@ class PlanService:
     def start(self) -> "PlanService":
         self.pool.wait_ready()
         # a daemon waits for its router to come up (a client, e.g. crp plan --remote, fails at once)
-        self.session = open_session(self.config.zenoh, {"connect/timeout_ms": 60_000} if self.config.zenoh.connect else None)
+        self.session = open_session(self.config.zenoh,
+                                    {"connect/timeout_ms": 60_000} if self.config.zenoh.connect else None)
         for name in self.robots:
             # the shared key (any service answers: fail-over) and this service's own key (a client
             # that spreads a batch over services sends each job to one of them)
@@ -212,7 +213,8 @@ class PlanService:
         time_limit = data.pop("time_limit_s", self.config.time_limit_s)
         if (not isinstance(time_limit, (int, float)) or isinstance(time_limit, bool) or not math.isfinite(time_limit)
                 or not 0 < time_limit <= self.config.max_time_limit_s):
-            raise RequestError(f"time_limit_s: got {time_limit!r}, expected a number in (0, {self.config.max_time_limit_s:g}] s")
+            raise RequestError(f"time_limit_s: got {time_limit!r}, "
+                               f"expected a number in (0, {self.config.max_time_limit_s:g}] s")
         data.setdefault("robot", robot)
         request = PlanRequest.from_dict(data)
         if request.robot != robot:
@@ -275,8 +277,8 @@ class PlanService:
     def _target(self, robot: str, executor: str | None) -> tuple[str | None, dict | None]:
         """The executor to deliver to (the named one, else the one alive), or why there is none."""
         if self.config.key is None:
-            return executor, {"accepted": False, "reason": "unsigned", "message": "this service has no trajectory "
-                                                                                   "key; executors refuse unsigned trajectories"}
+            return executor, {"accepted": False, "reason": "unsigned",
+                              "message": "this service has no trajectory key; executors refuse unsigned trajectories"}
         if executor is not None:
             return executor, None
         alive = self._executors(robot)
