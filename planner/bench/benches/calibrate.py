@@ -14,7 +14,6 @@ number of evaluations the fit needs; the extrapolation is labelled as such.
 
 from __future__ import annotations
 
-import math
 import time
 
 import numpy as np
@@ -183,14 +182,16 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         figure("prediction, one sample through forward()", single, "ms"),
         figure("baseline: shooting solve per sample (solve_ivp + least_squares on 9 tensions)", shoot_times, "ms"),
         figure("residual + Jacobian per sample: ours (implicit sensitivities)", jac_ours, "ms"),
-        figure("residual + Jacobian per sample: baseline (finite differences over warm-started shooting)", jac_base, "ms"),
+        figure("residual + Jacobian per sample: baseline (finite differences over warm-started shooting)",
+               jac_base, "ms"),
         figure(f"baseline full calibration (extrapolated: measured per-sample Jacobian x 1620 samples x "
                f"{evaluations} evaluations)", [extrapolated], "s"),
     ]
     ratios = [
         ratio("baseline shooting / ours batched, per-sample prediction",
               float(np.median(shoot_times)) / float(np.median(per_sample))),
-        ratio("baseline / ours, residual + Jacobian per sample", float(np.median(jac_base)) / float(np.median(jac_ours))),
+        ratio("baseline / ours, residual + Jacobian per sample",
+              float(np.median(jac_base)) / float(np.median(jac_ours))),
         ratio("baseline (extrapolated) / ours, full calibration, same physics", extrapolated / cal_b_time),
     ]
     if bar:

@@ -67,15 +67,16 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     cos = get_model("cosserat", robot, actuation="tension", gravity=False)
     peak = np.array([5.0, 2.0, 0.2, 0.2])
     pair("seed001-tdcr prbm 3R, 12 disks", get_model("prbm", robot, gravity=False), cos, peak, "seed001-tdcr cosserat")
-    pair("seed001-tdcr prbm 3R, fully constrained tendons", get_model("prbm", robot, gravity=False, tendons="continuous"),
-         cos, peak, "seed001-tdcr cosserat")
+    pair("seed001-tdcr prbm 3R, fully constrained tendons",
+         get_model("prbm", robot, gravity=False, tendons="continuous"), cos, peak, "seed001-tdcr cosserat")
     progress.update(1, "seed001")
 
     robot = load_robot("opencr-ftdcr-v4")
     cos = get_model("cosserat", robot, actuation="tension", gravity=False)
     peak = robot.tension_bounds()[0].copy()
     peak[[0, 4, 7]] = [3.0, 2.0, 1.5]
-    pair("opencr-ftdcr-v4 prbm 3R, 30 disks", get_model("prbm", robot, gravity=False), cos, peak, "opencr-ftdcr-v4 cosserat")
+    pair("opencr-ftdcr-v4 prbm 3R, 30 disks", get_model("prbm", robot, gravity=False), cos, peak,
+         "opencr-ftdcr-v4 cosserat")
     progress.update(1, "opencr")
 
     tdqcr = load_robot("seed004-tdqcr")
@@ -91,8 +92,8 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     names = sub.actuator_names()
     peak[names.index("t12")], peak[names.index("t22")] = 6.0, 4.0
     pair("seed004-tdqcr subsegment, mu 0.2, gravity", sub, cos, peak, "seed004 equivalent rod cosserat")
-    pair("seed004-tdqcr subsegment, mu 0, no gravity", get_model("subsegment", uniform, mu=0.0, gravity=False), cos, peak,
-         "seed004 equivalent rod cosserat")
+    pair("seed004-tdqcr subsegment, mu 0, no gravity", get_model("subsegment", uniform, mu=0.0, gravity=False),
+         cos, peak, "seed004 equivalent rod cosserat")
     progress.update(1, "seed004")
 
     sshape = get_model("sshape-prbm", load_robot("seed002-sshape-ii"))
@@ -101,5 +102,5 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
                     figure("seed002-sshape-ii sshape-prbm: forward, cold", c)])
     progress.update(1, "seed002")
     return bench_result(BENCH, figures, ratios, repeats=n,
-                        note="Cosserat: collocation + condensed Newton (robots.models.cosserat); PRB/subsegment/S-shape: "
-                             "serial-chain Newton with exact Jacobian (robots.models.prbm)")
+                        note="Cosserat: collocation + condensed Newton (robots.models.cosserat); "
+                             "PRB/subsegment/S-shape: serial-chain Newton with exact Jacobian (robots.models.prbm)")

@@ -116,5 +116,6 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
               ratio(f"write {traj_label} bag (s)", float(np.median(bag_w)), 1.0, better="lower"),
               ratio("convert (fit) / CSV read", float(np.median(fit) / np.median(csv_read))),
               ratio("bag write / JSON write", float(np.median(bag_w) / np.median(json_w))),
-              ratio("fitted delay error (ms), true 80 ms", abs(float(np.median(delays)) - 0.08) * 1e3, 2.0, better="lower")]
+              ratio("fitted delay error (ms), true 80 ms", abs(float(np.median(delays)) - 0.08) * 1e3, 2.0,
+                    better="lower")]
     return bench_result(BENCH, figures, ratios)

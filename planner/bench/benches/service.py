@@ -9,7 +9,8 @@ executor's control-loop jitter at 500 Hz and 1 kHz beside a plain-Python loop, i
   log written) plays a trajectory in real time; jitter = |actual - scheduled| tick start. The
   baseline is a plain Python loop (``time.sleep`` to the next deadline) doing nothing, same rate
   and duration. The executor runs as ``crp execute`` does by default (control thread at
-  SCHED_FIFO 50 when the process may) and once more at normal priority. Targets: zenoh overhead p50 <= 1 ms; executor p99 jitter <= 1 ms at 500 Hz.
+  SCHED_FIFO 50 when the process may) and once more at normal priority. Targets: zenoh overhead
+  p50 <= 1 ms; executor p99 jitter <= 1 ms at 500 Hz.
 * Flood: the same 500 Hz run while another zenoh session sends 17 MB messages on the trajectory
   key and the load queryable back to back; target p99 jitter <= 1 ms and no fault.
 * Idle: an executor holding (nothing loaded) at 500 Hz, CPU over 5 s; target <= 5 % of a core.
@@ -30,7 +31,8 @@ from planner.bench import bench_result, figure, plain_loop, played_lateness, rat
 BENCH = "service"
 SUMMARY = ("zenoh plan round trip (overhead isolated), executor loop jitter at 500 Hz / 1 kHz vs plain Python, "
            "under a 17 MB message flood, and idle CPU")
-SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
+SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]},
+         "waypoints": 11}
 
 
 def _pct(samples, q) -> float:
@@ -80,7 +82,8 @@ def round_trip(repeats: int) -> tuple[list[dict], dict]:
         plan(request)
         local.append(time.perf_counter() - t0)
     figures = [_fig("plan query round trip (small plan)", rtt), _fig("service time, receipt to reply", svc),
-               _fig("zenoh overhead = round trip - service time", over), _fig("zenoh ping round trip (no planning)", ping),
+               _fig("zenoh overhead = round trip - service time", over),
+               _fig("zenoh ping round trip (no planning)", ping),
                _fig("baseline: same plan in-process", local)]
     return figures, {"overhead_p50_ms": _pct(over, 50) * 1e3, "overhead_p99_ms": _pct(over, 99) * 1e3,
                      "rtt_vs_local": float(np.median(rtt) / np.median(local)), "head_of_line_s": hol}
@@ -206,9 +209,9 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
 
     repeats = repeats or 30
     figures, rt = round_trip(repeats)
-    traj = plan(PlanRequest.from_dict({"robot": "seed001-tdcr", "model": "cc", "path": {"type": "circle", "center": [-0.01, 0.01],
-                                                                          "radius": 0.01}, "duration": 3.0,
-                                       "waypoints": 41}))
+    traj = plan(PlanRequest.from_dict({"robot": "seed001-tdcr", "model": "cc",
+                                       "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01},
+                                       "duration": 3.0, "waypoints": 41}))
     key = secrets.token_bytes(32)
     ratios = [ratio("zenoh overhead p50 (ms)", rt["overhead_p50_ms"], 1.0, better="lower"),
               ratio("zenoh overhead p99 (ms)", rt["overhead_p99_ms"]),
@@ -234,7 +237,8 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
             figures.append(_fig("executor loop jitter at 500 Hz under a 17 MB message flood", flooded, "us"))
             ratios.append(ratio("executor p99 jitter at 500 Hz under a 17 MB flood (ms)", _pct(flooded, 99) * 1e3, 1.0,
                                 better="lower"))
-            ratios.append(ratio("17 MB flood: p99 jitter / same run without flood", _pct(flooded, 99) / max(_pct(ex, 99), 1e-9)))
+            ratios.append(ratio("17 MB flood: p99 jitter / same run without flood",
+                                _pct(flooded, 99) / max(_pct(ex, 99), 1e-9)))
             flood_info = {**info, "fault": info["fault"]["kind"] if info.get("fault") else None}
     cpu = idle_cpu(500.0, key)
     ratios.append(ratio("idle executor CPU at 500 Hz (% of one core)", cpu * 100, 5.0, better="lower"))
