@@ -91,7 +91,8 @@ class PlanClient:
             self.session.close()
             self.session = None
 
-    def query(self, robot: str, payload: bytes, *, timeout_s: float | None = None, parameters: str = "") -> tuple[bool, Any, float]:
+    def query(self, robot: str, payload: bytes, *, timeout_s: float | None = None,
+              parameters: str = "") -> tuple[bool, Any, float]:
         """Raw query: (ok, decoded reply, round trip s). ok is None when nobody answered."""
         selector = keys.plan_key(robot) + (f"?{parameters}" if parameters else "")
         t0 = time.perf_counter()

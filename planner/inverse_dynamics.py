@@ -32,8 +32,8 @@ from typing import Any
 import numpy as np
 
 from planner.errors import PlanningError, RequestError
-from robots.models.cosserat_dynamics import CosseratDynamics, DynamicState
 from robots.models.base import TipTarget
+from robots.models.cosserat_dynamics import CosseratDynamics, DynamicState
 
 MODES = ("per-step", "horizon")
 _CACHE: dict[tuple, CosseratDynamics] = {}
@@ -74,7 +74,8 @@ class TensionLimits:
                 raise RequestError(f"limits for {name}: [{lo:g}, {hi:g}] N must lie within the description's "
                                    f"[{r_lo[i]:g}, {r_hi[i]:g}] N with min <= max")
             if self.max_rate is not None and not (math.isfinite(self.max_rate[i]) and self.max_rate[i] > 0):
-                raise RequestError(f"limits for {name}: max_rate is {self.max_rate[i]!r} N/s, must be a positive number")
+                raise RequestError(f"limits for {name}: max_rate is {self.max_rate[i]!r} N/s, "
+                                   "must be a positive number")
 
 
 @dataclass

@@ -27,7 +27,8 @@ class Progress:
         bar = "#" * int(30 * frac) + "-" * (30 - int(30 * frac))
         elapsed = now - self.start
         eta = elapsed / frac - elapsed if frac > 0 else 0.0
-        self.stream.write(f"\r{self.label} [{bar}] {self.count}/{self.total} {elapsed:5.1f}s eta {eta:5.1f}s {note[:30]:30s}")
+        self.stream.write(f"\r{self.label} [{bar}] {self.count}/{self.total} {elapsed:5.1f}s "
+                          f"eta {eta:5.1f}s {note[:30]:30s}")
         if self.count >= self.total:
             self.stream.write("\n")
         self.stream.flush()

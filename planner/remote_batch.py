@@ -10,11 +10,11 @@ wherever it runs. How the work is spread:
   services x ``per_service``);
 * **addressing**: a service that also answers on its own key ``crp/@v1/<robot>/plan/<id>``
   (probed once with ``?ping``) gets jobs there, least loaded first: each job is planned by one
-  service and N services give N times the throughput (``crp serve`` declares that key). A service that only has the shared key
-  ``crp/@v1/<robot>/plan`` is queried there, and zenoh delivers such a query to *every* matching
-  queryable (they are not declared complete): all services plan every job and the first answer
-  is kept. That is fail-over, not load sharing (the batch is correct, not faster); the result's
-  ``addressing`` says which mode ran;
+  service and N services give N times the throughput (``crp serve`` declares that key). A service
+  that only has the shared key ``crp/@v1/<robot>/plan`` is queried there, and zenoh delivers such
+  a query to *every* matching queryable (they are not declared complete): all services plan every
+  job and the first answer is kept. That is fail-over, not load sharing (the batch is correct, not
+  faster); the result's ``addressing`` says which mode ran;
 * a query that nobody answers (its service died: zenoh finalises the query when the link drops,
   in tens of ms) or that fails with ``internal`` is put back and retried, after a short backoff,
   on whichever service is alive, up to ``max_attempts``; a deterministic failure
@@ -104,7 +104,8 @@ def _get(client, selector: str, payload: bytes | None, timeout_s: float) -> tupl
                 return True, _decode(reply.ok.payload), time.perf_counter() - t0
             return False, _decode(reply.err.payload), time.perf_counter() - t0
     except Exception as exc:   # a session error is a lost answer: retry
-        return None, {"error": {"code": "internal", "message": f"{type(exc).__name__}: {exc}"}}, time.perf_counter() - t0
+        return (None, {"error": {"code": "internal", "message": f"{type(exc).__name__}: {exc}"}},
+                time.perf_counter() - t0)
     return None, None, time.perf_counter() - t0
 
 
@@ -254,7 +255,8 @@ def run_remote_batch(spec: str | Path, out_dir: str | Path, endpoint: str, *, pe
                         not_before[name] = time.monotonic() + min(5.0, 0.25 * 2 ** attempts[name])
                         pending.append(job)
                         continue
-                    message = err.get("message") if ok is False else f"no planning service answered ({attempts[name]} attempts)"
+                    message = (err.get("message") if ok is False
+                               else f"no planning service answered ({attempts[name]} attempts)")
                     results[name] = {"name": name, "status": "failed", "error": message, "code": code,
                                      "attempts": attempts[name]}
                 write_index()

@@ -44,7 +44,8 @@ def parse_key(text: str | bytes, where: str) -> bytes:
     """Key material -> bytes: hex when it looks like hex, else the raw bytes; >= 16 bytes."""
     raw = text.encode("utf-8") if isinstance(text, str) else bytes(text)
     stripped = raw.strip()
-    if re.fullmatch(rb"[0-9a-fA-F]+", stripped or b"x") and len(stripped) % 2 == 0 and len(stripped) >= 2 * MIN_KEY_BYTES:
+    if (re.fullmatch(rb"[0-9a-fA-F]+", stripped or b"x") and len(stripped) % 2 == 0
+            and len(stripped) >= 2 * MIN_KEY_BYTES):
         key = bytes.fromhex(stripped.decode("ascii"))
     else:
         key = stripped
