@@ -16,9 +16,9 @@ from dataclasses import replace
 
 import numpy as np
 
-from planner.fitting.calibrate import CalibrationOptions, calibrate
 from planner.datasets.format import read_dataset
 from planner.datasets.sources import resolve_data
+from planner.fitting.calibrate import CalibrationOptions, calibrate
 from robots.description import load_robot
 
 FAMILIES = ("pair-same", "pair-opp", "circle", "segment-bend")
@@ -45,10 +45,12 @@ def main() -> None:
     for family in args.families.split(","):
         t0 = time.perf_counter()
         cal = calibrate(fold(ds, family), robot, options=CalibrationOptions(effects=args.effect))
-        rows[family] = {"left_out_mean_mm": cal.errors["val"]["mean_mm"], "train_mean_mm": cal.errors["train"]["mean_mm"],
+        rows[family] = {"left_out_mean_mm": cal.errors["val"]["mean_mm"],
+                        "train_mean_mm": cal.errors["train"]["mean_mm"],
                         "input_effects": cal.input_effect_table(), "seconds": time.perf_counter() - t0}
         if not args.json:
-            print(f"{family:14s} left out {rows[family]['left_out_mean_mm']:.3f} mm  (train {rows[family]['train_mean_mm']:.3f})"
+            print(f"{family:14s} left out {rows[family]['left_out_mean_mm']:.3f} mm  "
+                  f"(train {rows[family]['train_mean_mm']:.3f})"
                   f"  {rows[family]['input_effects']}", flush=True)
     cv = float(np.mean([r["left_out_mean_mm"] for r in rows.values()]))
     out = {"data": args.data, "effects": args.effect, "cv_mean_mm": cv, "folds": rows}

@@ -31,5 +31,6 @@ for phi_deg in range(0, 361, 30):
     ec = ec_retractions(phi, 1.0, dl_meas, 1.0, angles) * 1e3
     fmt = lambda v: " ".join(f"{x:9.2f}" for x in v)  # noqa: E731
     print(f"{phi_deg:9d} | {fmt(cc):32s} | {fmt(ec):32s}")
-print(f"\nsmallest retraction: CC {min(np.min(ec_retractions(math.radians(p), 1, dl_meas, 0, angles)) for p in range(360)) * 1e3:.2f} mm, "
-      f"EC {min(np.min(ec_retractions(math.radians(p), 1, dl_meas, 1, angles)) for p in range(360)) * 1e3:.2f} mm")
+smallest = [min(np.min(ec_retractions(math.radians(p), 1, dl_meas, model, angles)) for p in range(360))
+            for model in (0, 1)]
+print(f"\nsmallest retraction: CC {smallest[0] * 1e3:.2f} mm, EC {smallest[1] * 1e3:.2f} mm")
