@@ -31,8 +31,7 @@ from solvers import codegen
 from solvers.collocation import CondensedSolver, Transcription
 from solvers.errors import SolverError
 
-CHORD_SOURCE = Path(__file__).with_name("chord.c")
-_SOURCE_DIGEST = hashlib.sha256(CHORD_SOURCE.read_bytes()).hexdigest()[:12]
+CHORD_SOURCE = Path(__file__).with_name("chord.c")   # package data: pyproject must ship solvers/*.c
 _P = ctypes.c_void_p
 
 
@@ -171,9 +170,9 @@ def load_compiled(tr: Transcription, n_params: int, key: str, required: bool,
     """The compiled solver of ``tr`` from the library cached under ``key``, generated and compiled
     first when absent (a minute for a rod; ``note`` is told before). None when that is not
     possible (no compiler, a failed build); with ``required`` a :class:`SolverError` instead."""
-    tag = f"newton_{codegen.cache_key(key, _SOURCE_DIGEST)}"
-    path = codegen.library_path(tag)
     try:
+        tag = f"newton_{codegen.cache_key(key, hashlib.sha256(CHORD_SOURCE.read_bytes()).hexdigest()[:12])}"
+        path = codegen.library_path(tag)
         if not path.is_file():
             compiler = codegen.find_compiler()
             if compiler is None:
