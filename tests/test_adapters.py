@@ -1,7 +1,6 @@
 """Hardware adapters: the simulated adapter (digital twin) on real models, and the serial adapter
 against a fake microcontroller on a pseudo-terminal, including one that stops answering."""
 
-import os
 import subprocess
 import sys
 import time

@@ -11,7 +11,8 @@ from tests.conftest import crp_command
 @pytest.fixture(scope="module")
 def opencr_full():
     """One full ``crp validate opencr --json`` run shared by the tests below."""
-    proc = subprocess.run(crp_command() + ["validate", "opencr", "--json"], capture_output=True, text=True, timeout=3600)
+    proc = subprocess.run(crp_command() + ["validate", "opencr", "--json"], capture_output=True, text=True,
+                          timeout=3600)
     return json.loads(proc.stdout)
 
 
@@ -45,7 +46,8 @@ def test_validate_armlab_quick(shared):
 
 @pytest.mark.slow
 def test_bench_calibrate_shape(shared):
-    proc = subprocess.run(crp_command() + ["bench", "calibrate", "--json"], capture_output=True, text=True, timeout=3600)
+    proc = subprocess.run(crp_command() + ["bench", "calibrate", "--json"], capture_output=True, text=True,
+                          timeout=3600)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
     assert data["bench"] == "calibrate" and len(data["figures"]) >= 6 and len(data["ratios"]) == 3

@@ -30,7 +30,8 @@ def robot_file(tmp_path, *, actuation="displacement", reverse=(), ids=IDS, drive
     """seed001-tdcr with a Dynamixel drive: servo ids per tendon and a [drive] table."""
     raw = dict(load_robot("seed001-tdcr").raw)
     raw["name"] = name
-    raw["tendons"] = [dict(t, servo_id=sid, servo_reverse=i in reverse) for i, (t, sid) in enumerate(zip(raw["tendons"], ids))]
+    raw["tendons"] = [dict(t, servo_id=sid, servo_reverse=i in reverse)
+                      for i, (t, sid) in enumerate(zip(raw["tendons"], ids))]
     raw["drive"] = {**raw["drive"], "drum_radius": RADIUS, "torque_constant": KT, "latency_timer_ms": LATENCY_MS,
                     **(drive or {})}
     raw["actuation"] = {"mode": actuation}
@@ -139,7 +140,8 @@ def test_hardware_error_is_a_fault_naming_servo_and_tendon_then_torque_off(tmp_p
             ad.send(k, np.zeros(4))
             ad.read()
         ad.send(5, np.zeros(4))
-        with pytest.raises(AdapterFault, match=r"servo 12 \(tendon_3\): hardware error: overload \(during (fast )?sync read"):
+        with pytest.raises(AdapterFault,
+                           match=r"servo 12 \(tendon_3\): hardware error: overload \(during (fast )?sync read"):
             ad.read()
         ad.stop(np.zeros(4))                                          # what the executor does next
         assert all(not s.torque for s in emu.servos.values())
@@ -204,8 +206,9 @@ def bus_process(tmp_path, name, *args):
     """The servo bus in its own process (as real servos are: they need no host CPU), its torque
     changes and faults appended to a record file."""
     link, record = tmp_path / f"{name}.tty", tmp_path / f"{name}.txt"
-    proc = subprocess.Popen([sys.executable, "-m", "robots.adapters.dynamixel_emulator", "--ids", ",".join(map(str, IDS)),
-                             "--link", str(link), "--record", str(record), *args], stdout=subprocess.PIPE, text=True)
+    proc = subprocess.Popen([sys.executable, "-m", "robots.adapters.dynamixel_emulator",
+                             "--ids", ",".join(map(str, IDS)), "--link", str(link), "--record", str(record), *args],
+                            stdout=subprocess.PIPE, text=True)
     assert proc.stdout.readline().startswith("READY")
     return proc, link, record
 
@@ -292,7 +295,8 @@ def test_crp_execute_with_the_dynamixel_adapter_faults_safely(tmp_path):
                 break
         client.command("seed001-tdcr", "dx1", "start")
         state = watch.wait_for(lambda m: m.get("fault") is not None, 30)
-        assert state and state["mode"] == "fault" and "servo 12 (tendon_3): hardware error: overload" in state["fault"]["message"]
+        assert state and state["mode"] == "fault"
+        assert "servo 12 (tendon_3): hardware error: overload" in state["fault"]["message"]
     finally:
         if watch is not None:
             watch.close()

@@ -345,7 +345,8 @@ def test_closed_loop_reduces_tracking_error_under_an_unmodelled_effect(tmp_path,
         ex.close()
     with capsys.disabled():
         print(f"\n[closed loop, {effect.name}] tip tracking error rms/max: open {errors[False]['rms'] * 1e3:.3f}/"
-              f"{errors[False]['max'] * 1e3:.3f} mm, corrected {errors[True]['rms'] * 1e3:.3f}/{errors[True]['max'] * 1e3:.3f} mm")
+              f"{errors[False]['max'] * 1e3:.3f} mm, "
+              f"corrected {errors[True]['rms'] * 1e3:.3f}/{errors[True]['max'] * 1e3:.3f} mm")
     assert errors[True]["rms"] < 0.5 * errors[False]["rms"]
 
 

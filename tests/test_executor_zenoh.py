@@ -21,8 +21,8 @@ from planner.service.procs import free_port, start_executor
 KEYS = throwaway_keys()
 KEY = KEYS.trajectory_key
 ROBOT = "seed001-tdcr"
-CIRCLE = {"robot": ROBOT, "model": "cc", "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01}, "duration": 2.0,
-          "waypoints": 41}
+CIRCLE = {"robot": ROBOT, "model": "cc", "path": {"type": "circle", "center": [-0.01, 0.01], "radius": 0.01},
+          "duration": 2.0, "waypoints": 41}
 
 
 @pytest.fixture(scope="module")
@@ -49,8 +49,9 @@ class Rig:
         """(Re)start the executor, then connect a fresh client session to it."""
         if self.client is not None:
             self.client.close()
-        self.proc = start_executor([], listen=[self.endpoint], log=self.log, executor_id=self.id, keys_dir=KEYS.directory,
-                                   adapter=self.adapter, extra=["--state-every", "25", "--max-late", "1.0", *self.extra])
+        self.proc = start_executor([], listen=[self.endpoint], log=self.log, executor_id=self.id,
+                                   keys_dir=KEYS.directory, adapter=self.adapter,
+                                   extra=["--state-every", "25", "--max-late", "1.0", *self.extra])
         assert self.proc.wait_stderr("ready:", 60), self.proc.stderr()
         self.client = PlanClient(connect=[self.endpoint], timeout_s=10, credentials=KEYS.operator)
         self.watch = StateWatcher(self.client, ROBOT, self.id)
@@ -129,7 +130,8 @@ def test_pause_resume_estop_over_zenoh(tmp_path, circle):
 
 
 def test_sigkill_mid_trajectory_keeps_the_log_and_restarts_safe(tmp_path):
-    slow_circle = plan(PlanRequest.from_dict({**CIRCLE, "duration": 8.0}))   # still running when killed, even on a loaded machine
+    # still running when killed, even on a loaded machine
+    slow_circle = plan(PlanRequest.from_dict({**CIRCLE, "duration": 8.0}))
     rig = Rig(tmp_path, "ex3")
     try:
         rig.send(make_envelope(slow_circle.to_dict(), KEY))

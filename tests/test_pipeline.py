@@ -8,7 +8,7 @@ import pytest
 from planner.errors import PlanningError, RequestError
 from planner.pipeline import plan
 from planner.request import PlanRequest
-from planner.trajectory import Trajectory, read_trajectory
+from planner.trajectory import read_trajectory
 
 
 def request(**kw):

@@ -14,10 +14,10 @@ from robots.models import get_model
 from robots.models.base import TipTarget
 from robots.models.loads import DistributedLoad, Loads, PointLoad
 from robots.models.pneumatic.kernel import Kernel
-from robots.models.so3 import matrix_to_rotvec
 from robots.models.pneumatic.laws import LAWS, ChamberLaw, LawRangeError, gent_jm, gent_nr_fit, gent_uni_fit, make_law
 from robots.models.pneumatic.loop import LoopModel
 from robots.models.pneumatic.model import PneumaticModel
+from robots.models.so3 import matrix_to_rotvec
 
 E = 130e3
 G = E / 3
@@ -97,7 +97,8 @@ def test_inf_at_90_degrees_is_nr():
 
 def test_small_strain_agreement_and_plane_strain_factor():
     s = 1e-4 * E
-    strain = {n: make_law(n).stretch(s, E)[0] - 1.0 for n in ("hooke", "neo-hookean-uni", "gent-uni", "neo-hookean-nr", "gent-nr")}
+    strain = {n: make_law(n).stretch(s, E)[0] - 1.0
+              for n in ("hooke", "neo-hookean-uni", "gent-uni", "neo-hookean-nr", "gent-nr")}
     assert strain["neo-hookean-uni"] == pytest.approx(strain["hooke"], rel=1e-3)
     assert strain["gent-uni"] == pytest.approx(strain["hooke"], rel=1e-3)
     assert strain["hooke"] / strain["neo-hookean-nr"] == pytest.approx(4.0 / 3.0, rel=1e-3)
@@ -247,7 +248,8 @@ def test_large_loads_converge_or_fail_in_one_line(model):
 def test_discretisation_converges(robot):
     p = [1.33e5, 0.0, 0.0]
     loads = Loads.tip(robot.length, (0.0, 0.8, -0.5))
-    tips = {n: PneumaticModel(robot, sections=n, compile=False).forward(p, loads=loads).tip_position for n in (10, 30, 100, 300)}
+    tips = {n: PneumaticModel(robot, sections=n, compile=False).forward(p, loads=loads).tip_position
+            for n in (10, 30, 100, 300)}
     err = {n: np.linalg.norm(tips[n] - tips[300]) for n in (10, 30, 100)}
     assert err[10] > err[30] > err[100]
     assert err[30] < 0.01 * robot.length
@@ -258,7 +260,8 @@ def test_gravity_is_opt_in(robot):
     plain = PneumaticModel(robot).forward(p)
     heavy = PneumaticModel(robot, gravity=True).forward(p)
     assert np.linalg.norm(heavy.tip_position - plain.tip_position) > 1e-4
-    assert heavy.info["base_force"] == pytest.approx(np.array(robot.gravity) * PneumaticModel(robot).sc.mass_per_length * robot.length)
+    assert heavy.info["base_force"] == pytest.approx(np.array(robot.gravity) * PneumaticModel(robot).sc.mass_per_length
+                                                     * robot.length)
 
 
 def test_hyperelastic_law_rejects_pressure_past_threshold(robot):
@@ -361,5 +364,6 @@ def test_threads_sharing_a_kernel_get_their_own_answers(robot):
     inputs = [np.array([k * 1.0e4, 0.0, (14 - k) * 1.0e4]) for k in range(15)]
     serial = [m.forward(u, loads=Loads.tip(m.length, (0.1, 0.0, 0.0))).tip_position for u in inputs]
     with ThreadPoolExecutor(4) as pool:
-        threaded = list(pool.map(lambda u: PneumaticModel(robot).forward(u, loads=Loads.tip(m.length, (0.1, 0.0, 0.0))).tip_position, inputs))
+        threaded = list(pool.map(lambda u: PneumaticModel(robot).forward(
+            u, loads=Loads.tip(m.length, (0.1, 0.0, 0.0))).tip_position, inputs))
     np.testing.assert_allclose(np.array(threaded), np.array(serial), atol=1e-12)

@@ -71,8 +71,8 @@ def test_chain_jacobian_matches_finite_differences():
     q = np.random.default_rng(1).normal(0.0, 0.1, model.chain.n)
     J = model.chain.evaluate(q, K, cl).J
     h = 1e-6
-    fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r - model.chain.evaluate(q - h * e, K, cl, False).r)
-                          / (2 * h) for e in np.eye(model.chain.n)])
+    fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r
+                           - model.chain.evaluate(q - h * e, K, cl, False).r) / (2 * h) for e in np.eye(model.chain.n)])
     assert np.max(np.abs(J - fd)) < 1e-8 * np.max(np.abs(fd))
 
 

@@ -165,7 +165,8 @@ def test_forty_jobs_over_two_services_match_a_local_batch_with_one_killed(tmp_pa
         remote = index_jobs(tmp_path / "remote")
         assert sorted(j["name"] for j in remote) == sorted(f"line-{k:02d}" for k in range(40))
         assert len({j["name"] for j in remote}) == 40
-        assert {j["name"]: j["checksum"] for j in remote} == {j["name"]: j["checksum"] for j in index_jobs(tmp_path / "local")}
+        local = index_jobs(tmp_path / "local")
+        assert {j["name"]: j["checksum"] for j in remote} == {j["name"]: j["checksum"] for j in local}
         assert data["addressing"].startswith(("per-service", "shared key"))
     finally:
         stop_all(procs)
@@ -182,8 +183,9 @@ def test_cli_remote_batch_json(tmp_path):
     svc = start(router)
     try:
         ready(svc)
-        proc = subprocess.run(crp_command() + ["plan", "--batch", str(spec), "--remote", router, "--out", str(tmp_path / "o"),
-                                               "--json"], capture_output=True, text=True, timeout=300)
+        proc = subprocess.run(crp_command() + ["plan", "--batch", str(spec), "--remote", router,
+                                               "--out", str(tmp_path / "o"), "--json"],
+                              capture_output=True, text=True, timeout=300)
         assert proc.returncode == 0, proc.stderr
         data = json.loads(proc.stdout)
         assert data["done"] == 2 and data["remote"] == router and sum(data["jobs_by_service"].values()) == 2

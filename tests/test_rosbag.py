@@ -82,7 +82,8 @@ def record_lab_bag(path: Path, storage=StoragePlugin.MCAP, actuator_type="JointS
         for t in np.arange(0.013, seconds, 1 / 120):
             ns = T0 + int(round(t * 1e9))
             p = tip(commands(t - DELAY)) + rng.normal(0, noise, 3)
-            pose = Pose(position=Point(x=p[0] * 1e3, y=p[1] * 1e3, z=p[2] * 1e3), orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0))
+            pose = Pose(position=Point(x=p[0] * 1e3, y=p[1] * 1e3, z=p[2] * 1e3),
+                        orientation=Quat(x=0.0, y=0.0, z=0.0, w=1.0))
             w.write(mocap, ns + 2_000_000, TS.serialize_cdr(PS(header=hdr(ns, "mocap"), pose=pose), PS.__msgtype__))
             markers = []
             for mid, off in ((0, 0.05), (1, 0.0)):
@@ -94,9 +95,11 @@ def record_lab_bag(path: Path, storage=StoragePlugin.MCAP, actuator_type="JointS
                                       color=TS.types["std_msgs/msg/ColorRGBA"](r=1.0, g=0.0, b=0.0, a=1.0),
                                       lifetime=TS.types["builtin_interfaces/msg/Duration"](sec=0, nanosec=0),
                                       frame_locked=False, points=[], colors=[], texture_resource="",
-                                      texture=TS.types["sensor_msgs/msg/CompressedImage"](header=hdr(0), format="", data=np.zeros(0, dtype=np.uint8)),
+                                      texture=TS.types["sensor_msgs/msg/CompressedImage"](
+                                          header=hdr(0), format="", data=np.zeros(0, dtype=np.uint8)),
                                       uv_coordinates=[], text="", mesh_resource="",
-                                      mesh_file=TS.types["visualization_msgs/msg/MeshFile"](filename="", data=np.zeros(0, dtype=np.uint8)),
+                                      mesh_file=TS.types["visualization_msgs/msg/MeshFile"](
+                                          filename="", data=np.zeros(0, dtype=np.uint8)),
                                       mesh_use_embedded_materials=False))
             w.write(arr, ns, TS.serialize_cdr(MarkerArray(markers=markers), MarkerArray.__msgtype__))
     return path
@@ -189,7 +192,8 @@ def test_float64_multiarray_commands_in_mm_and_a_given_delay(tmp_path):
     if not _marker_fields_ok():
         pytest.skip("typestore Marker lacks the fields this recorder fills")
     bag = record_lab_bag(tmp_path / "bag", actuator_type="F64", seconds=4.0, noise=0.0)
-    text = MAP.format(act_extra="scale = 0.001").replace('[segments]\ntopic = "/experiment/trial"', "[alignment]\ndelay = 0.08")
+    text = MAP.format(act_extra="scale = 0.001").replace('[segments]\ntopic = "/experiment/trial"',
+                                                         "[alignment]\ndelay = 0.08")
     text = text.split("[[trials]]")[0]
     (tmp_path / "map.toml").write_text(text)
     ds, report = convert_bag(bag, tmp_path / "map.toml", tmp_path / "ds")
@@ -205,7 +209,8 @@ def test_float64_multiarray_commands_in_mm_and_a_given_delay(tmp_path):
      ["actuator topic '/experiment/trial' has type std_msgs/msg/String", "allowed: sensor_msgs/msg/JointState"]),
     (lambda m: m.replace('"t4"]', '"t9"]'), ["'t9' is not a joint of /tendons/command", "gripper, t1"]),
     (lambda m: m.replace("id = 1\n", ""), ["marker 'mid'", "marker ids [0, 1]; give 'id'"]),
-    (lambda m: m.replace('name = "lab-circle"', 'name = "lab-circle"\ncolour = 3'), ["unknown key 'colour'", "allowed:"]),
+    (lambda m: m.replace('name = "lab-circle"', 'name = "lab-circle"\ncolour = 3'),
+     ["unknown key 'colour'", "allowed:"]),
     (lambda m: m.replace("[segments]", "[alignment]\ndelay = \"auto\"\n[segments]"),
      ["key 'delay': got 'auto'", "'fit' or seconds"]),
     (lambda m: m.replace('actuation = "displacement"', 'actuation = "angle"'), ["'actuation': got 'angle'", "tension"]),

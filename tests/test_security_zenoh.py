@@ -186,9 +186,9 @@ def test_a_queued_request_is_answered_at_its_limit_not_behind_a_long_one(idle):
 def test_killing_the_router_while_running_holds_the_robot(tmp_path):
     dep = Deployment(tmp_path, "ex9", service=False)
     try:
-        from planner.security import make_envelope
         from planner.pipeline import plan
         from planner.request import PlanRequest
+        from planner.security import make_envelope
 
         envelope = make_envelope(plan(PlanRequest.from_dict({**CIRCLE, "duration": 8.0})).to_dict(),
                                  KEYS.trajectory_key, executor="ex9")

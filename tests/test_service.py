@@ -16,7 +16,8 @@ from planner.service.server import PlanService, ServiceConfig
 
 KEYS = throwaway_keys()
 KEY = KEYS.trajectory_hex
-SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
+SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]},
+         "waypoints": 11}
 
 
 @pytest.fixture(scope="module")
@@ -46,7 +47,8 @@ def test_plans_a_small_request_and_reports_timing(service):
 @pytest.mark.parametrize("request_, code, words", [
     ({"robot": "seed001-tdcr", "path": "nowhere"}, "invalid_request", "preset"),
     ({"robot": "seed001-tdcr", "path": "circle", "rate": -3}, "invalid_request", "rate"),
-    ({"robot": "seed001-tdcr", "model": "cc", "path": {"type": "circle", "center": [0, 0], "radius": 5.0}}, "infeasible", "unreachable"),
+    ({"robot": "seed001-tdcr", "model": "cc", "path": {"type": "circle", "center": [0, 0], "radius": 5.0}},
+     "infeasible", "unreachable"),
     ({"robot": "seed001-tdcr", "path": "circle", "time_limit_s": 1e9}, "invalid_request", "time_limit_s"),
 ])
 def test_error_replies_carry_a_code_and_a_clear_message(service, request_, code, words):
@@ -100,14 +102,15 @@ def test_cli_plan_remote(service, tmp_path):
     from planner.service.procs import crp_command
 
     endpoint, _, _ = service
-    out = subprocess.run(crp_command() + ["plan", "--remote", endpoint, "--model", "cc", "--path", "line", "--start", "0,0",
-                                          "--end", "0.02,0", "--waypoints", "11", "--out", str(tmp_path), "--json"],
+    out = subprocess.run(crp_command() + ["plan", "--remote", endpoint, "--model", "cc", "--path", "line",
+                                          "--start", "0,0", "--end", "0.02,0", "--waypoints", "11",
+                                          "--out", str(tmp_path), "--json"],
                          capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr
     data = json.loads(out.stdout)
     assert data["remote"]["endpoint"] == endpoint and (tmp_path / "trajectory.json").is_file()
-    bad = subprocess.run(crp_command() + ["plan", "--remote", endpoint, "--model", "cc", "--path", "circle", "--radius", "5",
-                                          "--center", "0,0", "--out", str(tmp_path), "--json"],
+    bad = subprocess.run(crp_command() + ["plan", "--remote", endpoint, "--model", "cc", "--path", "circle",
+                                          "--radius", "5", "--center", "0,0", "--out", str(tmp_path), "--json"],
                          capture_output=True, text=True, timeout=120)
     assert bad.returncode == 2 and json.loads(bad.stdout)["error"]["code"] == "infeasible"
 

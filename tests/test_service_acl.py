@@ -142,7 +142,8 @@ def _until(condition, timeout_s: float = ARRIVE_S, every=None) -> bool:
 
 
 def _answers(session, selector: str, payload: bytes, timeout_s: float) -> list[bytes]:
-    return [r.ok.payload.to_bytes() for r in session.get(selector, payload=payload, timeout=timeout_s) if r.ok is not None]
+    return [r.ok.payload.to_bytes() for r in session.get(selector, payload=payload, timeout=timeout_s)
+            if r.ok is not None]
 
 
 def _query_until_answered(session, selector: str, payload: bytes) -> list[bytes]:
@@ -348,7 +349,8 @@ def test_liveliness_tokens_are_seen_and_cannot_be_forged(net):
     assert stranger_seen.items == []
     for token in tokens:
         token.undeclare()
-    assert _until(lambda: alive(operator) == [] and alive(operator, "planner") == []), "a token outlived its undeclaration"
+    assert _until(lambda: alive(operator) == [] and alive(operator, "planner") == []), \
+        "a token outlived its undeclaration"
 
 
 def test_identities_without_a_role_cannot_connect_or_do_nothing(net):

@@ -22,7 +22,8 @@ from planner.errors import PlanningError
 from planner.service.procs import Proc, free_port, start_service
 
 KEY_HEX = secrets.token_hex(32)
-SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]}, "waypoints": 11}
+SMALL = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0.0, 0.0], "end": [0.02, 0.0]},
+         "waypoints": 11}
 CODES = {"invalid_request", "unauthorized", "too_large", "infeasible", "timed_out"}   # never "internal"
 
 
@@ -140,10 +141,11 @@ HUGE = st.one_of(
 BAD_PATHS = st.one_of(
     st.fixed_dictionaries({"type": st.text(max_size=8).filter(lambda t: t not in ("line", "circle", "square",
                                                                                     "s-shape", "polyline", "spline"))}),
-    st.fixed_dictionaries({"type": st.just("circle"), "center": junk, "radius": st.one_of(st.text(max_size=3), st.none())}),
+    st.fixed_dictionaries({"type": st.just("circle"), "center": junk,
+                           "radius": st.one_of(st.text(max_size=3), st.none())}),
     st.fixed_dictionaries({"type": st.just("line"), "start": st.lists(finite, min_size=4, max_size=6), "end": junk}),
-    st.fixed_dictionaries({"preset": st.text(max_size=10).filter(lambda t: t not in ("horizontal", "vertical", "diagonal",
-                                                                                        "circle", "square", "s-shape"))}),
+    st.fixed_dictionaries({"preset": st.text(max_size=10).filter(
+        lambda t: t not in ("horizontal", "vertical", "diagonal", "circle", "square", "s-shape"))}),
 )
 HOSTILE = st.one_of(
     st.tuples(st.just("wrong_type"), WRONG_TYPES),
@@ -151,11 +153,12 @@ HOSTILE = st.one_of(
     st.tuples(st.just("huge"), HUGE),
     st.tuples(st.just("unknown_robot"), st.text(alphabet="abcdefgh-_0123", max_size=12)),
     st.tuples(st.just("unknown_field"), st.text(alphabet="abcxyz", min_size=1, max_size=8)),
-    st.tuples(st.just("bad_limit"), st.one_of(st.tuples(st.text(max_size=6), st.integers()),
-                                              st.tuples(st.just("max_tension"), st.one_of(st.text(max_size=3), st.just([]))))),
+    st.tuples(st.just("bad_limit"),
+              st.one_of(st.tuples(st.text(max_size=6), st.integers()),
+                        st.tuples(st.just("max_tension"), st.one_of(st.text(max_size=3), st.just([]))))),
     st.tuples(st.just("bad_path"), BAD_PATHS),
-    st.tuples(st.just("time_limit"), st.one_of(st.floats(max_value=0.0, allow_nan=False), st.floats(min_value=301, max_value=1e300),
-                                               st.text(max_size=3))),
+    st.tuples(st.just("time_limit"), st.one_of(st.floats(max_value=0.0, allow_nan=False),
+                                               st.floats(min_value=301, max_value=1e300), st.text(max_size=3))),
     st.tuples(st.just("nan"), st.sampled_from(["NaN", "Infinity", "-Infinity"])),
     st.tuples(st.just("oversized"), st.one_of(st.integers(min_value=0, max_value=10_000),
                                               st.integers(min_value=1 << 20, max_value=3 << 20))),
@@ -168,7 +171,8 @@ HOSTILE = st.one_of(
                                                  st.one_of(st.text(max_size=4), st.lists(st.integers(), max_size=2),
                                                            st.none()))),
     st.tuples(st.just("bytes"), st.binary(max_size=300)),
-    st.tuples(st.just("not_object"), st.one_of(junk.filter(lambda v: not isinstance(v, dict)), st.lists(junk, max_size=3))),
+    st.tuples(st.just("not_object"),
+              st.one_of(junk.filter(lambda v: not isinstance(v, dict)), st.lists(junk, max_size=3))),
 )
 
 
@@ -290,4 +294,5 @@ def test_two_services_behind_a_router_one_killed_queries_keep_being_answered():
     assert all(o[1] == "ok" for o in outcomes), outcomes
     assert not killed.alive() and len(after) >= 3 and len(answered_by) == 2
     print(f"\n[fail-over] {len(outcomes)} queries, all answered; killed {busiest}; {sum(o[2] for o in after)} retried "
-          f"after the kill; answered by {answered_by}; worst latency after the kill {max(o[3] for o in after) * 1e3:.0f} ms")
+          f"after the kill; answered by {answered_by}; "
+          f"worst latency after the kill {max(o[3] for o in after) * 1e3:.0f} ms")

@@ -35,8 +35,8 @@ def test_plan_publish_and_execute_over_mutual_tls(tmp_path):
             client.wait_for_service("seed001-tdcr", 30)
             watch = StateWatcher(client, "seed001-tdcr", "tls1")
             assert watch.wait_for(lambda m: True, 20)
-            request = {"robot": "seed001-tdcr", "model": "cc", "path": {"type": "line", "start": [0, 0], "end": [0.02, 0]},
-                       "waypoints": 11}
+            request = {"robot": "seed001-tdcr", "model": "cc",
+                       "path": {"type": "line", "start": [0, 0], "end": [0.02, 0]}, "waypoints": 11}
             reply = client.plan(request, publish=True)
             assert reply.data["published"] and reply.data["delivery"]["executor"] == "tls1", reply.data["delivery"]
             accepted = watch.wait_for(lambda m: m.get("event") and m["event"].get("id") == reply.id, 10)

@@ -2,7 +2,6 @@
 the static-to-kinematic map and the description checks."""
 
 import copy
-import math
 
 import numpy as np
 import pytest
@@ -33,7 +32,8 @@ def test_spring_laws():
     G = E / 2 / 1.35
     assert spring_axial_stiffness(spring, E, nu) == pytest.approx(G * 1e-12 / (8 * 0.008**3 * 12))
     # bending and torsion of the wire over n coils: theta = 32 M D n (1 + E / 2G) / (E d^4)
-    assert 1 / spring_bending_stiffness(spring, E, nu) == pytest.approx(32 * 0.008 * 12 * (1 + E / (2 * G)) / (E * 1e-12))
+    assert 1 / spring_bending_stiffness(spring, E, nu) == pytest.approx(32 * 0.008 * 12 * (1 + E / (2 * G))
+                                                                        / (E * 1e-12))
 
 
 def test_small_bend_matches_joint_stiffness(robot):
@@ -55,8 +55,8 @@ def test_chain_jacobian_without_friction(robot):
     K = model._k_lateral
     J = model.chain.evaluate(q, K, cl).J
     h = 1e-6
-    fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r - model.chain.evaluate(q - h * e, K, cl, False).r)
-                          / (2 * h) for e in np.eye(model.chain.n)])
+    fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r
+                           - model.chain.evaluate(q - h * e, K, cl, False).r) / (2 * h) for e in np.eye(model.chain.n)])
     assert np.max(np.abs(J - fd)) < 1e-7 * np.max(np.abs(fd))
 
 
@@ -167,8 +167,9 @@ def test_chain_jacobian_with_friction(robot):
         K = model._k_lateral
         J = model.chain.evaluate(q, K, cl).J
         h = 1e-6
-        fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r - model.chain.evaluate(q - h * e, K, cl, False).r)
-                              / (2 * h) for e in np.eye(model.chain.n)])
+        fd = np.column_stack([(model.chain.evaluate(q + h * e, K, cl, False).r
+                               - model.chain.evaluate(q - h * e, K, cl, False).r) / (2 * h)
+                              for e in np.eye(model.chain.n)])
         assert np.max(np.abs(J - fd)) < 1e-6 * np.max(np.abs(fd))
 
 
