@@ -210,6 +210,7 @@ def _assumptions(d: dict) -> str:
             ["nominal model", f"{d['model']['kernel']} with stiffness and registration fitted"
                               + (f", declared effects: {', '.join(b['declared_effects'])}" if b["declared_effects"] else "")],
             ["nominal fit", f"train {mm(b['train_rmse_m'])}, validation {mm(b['val_rmse_m'])}, test {mm(b['heldout_rmse_m'])}"]]
+    rows += [[a["what"], f"{a['why']}; if wrong: {a['changes']}"] for a in d.get("assumptions", [])]
     out = "<h2 id='assumptions'>Assumptions and coverage</h2>" + table(["", ""], rows)
     out += "".join(f"<div class='warn'>{_e(w)}</div>" for w in d.get("warnings", []))
     out += f"<h3>Coverage: {_e(cov['rating'])}</h3>"

@@ -149,6 +149,8 @@ def text_report(d: dict) -> str:
                          f"{' <- drifts' if v['drifts'] else ''}")
     for w in d.get("warnings", []):
         lines.append(f"Warning: {w}")
+    lines += ["", "Assumptions (where the description or the data are silent):"]
+    lines += [f"  - {a['what']} ({a['why']}); if wrong: {a['changes']}" for a in d.get("assumptions", [])]
     cov = d["coverage"]
     lines += ["", f"Coverage: {cov['rating']}"]
     lines += [f"  - {p}" for p in cov["problems"]]

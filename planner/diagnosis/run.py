@@ -23,6 +23,10 @@ from planner.fitting.kernels import make_kernel
 from robots.effects import EFFECTS, get_effect
 
 FORMAT = "crp-diagnosis/1"
+#: the diagnosis's own assumption (the kernel lists the model's): memory effects need a start state
+TRIALS_FROM_REST = {"what": "every trial starts from rest (the command at rest, no stored play, friction or creep)",
+                    "why": "the dataset records no state before its first sample",
+                    "changes": "a trial that starts loaded shows its first samples as hysteresis or creep"}
 
 
 @dataclass
@@ -111,4 +115,5 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
     data_out = assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, declared, kernel, verdict,
                         localization, remaining, seconds=time.perf_counter() - t_start)
     data_out["warnings"] = warnings
+    data_out["assumptions"] = kernel.assumptions() + [TRIALS_FROM_REST]
     return Diagnosis(data_out, prep, fitter, stages, tried, res)

@@ -62,13 +62,16 @@ def sample_context(ds: Dataset, robot, actuation: str) -> SampleContext:
         rest = np.clip(np.min(U, axis=0), 0.0, None)
     span = np.max(np.abs(U - rest), axis=0)
     span = np.where(span > 0, span, max(float(span.max()), 1e-9))
-    section_of = tendon_end = section_ends = None
+    section_of = tendon_end = section_ends = compliance = None
     n_sections = 1
     if robot.drives_tendons and robot.n_tendons == n:
         section_of = np.array([robot.tendon_section(i) for i in range(n)])
         n_sections = int(robot.n_sections)
         tendon_end = np.array([t.end for t in robot.tendons], dtype=float)
         section_ends = np.array(robot.section_ends, dtype=float)
+        default = robot.effects.get("tendon_stiffness")
+        stiffness = [t.stiffness if t.stiffness is not None else default for t in robot.tendons]
+        compliance = np.array([0.0 if k is None else 1.0 / k for k in stiffness])
     gravity = ds.gravity_per_sample()
     known = gravity is not None
     if gravity is None:
@@ -76,4 +79,4 @@ def sample_context(ds: Dataset, robot, actuation: str) -> SampleContext:
         if np.linalg.norm(g_desc) > 0:
             gravity, known = np.tile(g_desc, (N, 1)), True
     return SampleContext(actuation, U, np.asarray(ds.t, float), starts, rest, span, float(robot.length),
-                         section_of, n_sections, tendon_end, section_ends, gravity, known, robot.has_mass)
+                         section_of, n_sections, tendon_end, section_ends, gravity, known, robot.has_mass, compliance)

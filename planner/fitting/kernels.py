@@ -1,6 +1,6 @@
 """Mechanics kernels: a model evaluated on a whole block of samples, returning positions and frames
 at fixed arc lengths with their derivatives with respect to the *roles* the diagnosis fits
-(backbone stiffness per section, gravity, tendon stiffness and hardening) and to the actuation
+(backbone stiffness per section, gravity, tendon compliance and hardening) and to the actuation
 (through which the input-side effects act).
 
 * :class:`PccKernel` (default for tendon robots): ``pcc-statics`` batch solves with exact
@@ -21,7 +21,9 @@ import numpy as np
 
 from robots.errors import ModelInputError
 
-ROLES = ("stiffness_scale", "tendon_stiffness_scale", "tendon_hardening", "gravity")
+#: role -> (value when no effect sets it, relative finite-difference step) where not (1, 1e-5):
+#: a compliance (m/N) starts at zero and moves by 1e-4 of its range
+ROLE_ORIGIN = {"tendon_compliance": (0.0, 1e-7)}
 DEFAULT_MODELS = {"pneumatic": "pneumatic"}   # robot kind -> diagnosis model (tendon robots: PccKernel)
 
 
@@ -70,21 +72,32 @@ class PccKernel:
         self.stations = tuple(float(s) for s in stations)
         self.n_solver = self.model.n
         self.section_of = self.model.section_of[:self.n]                  # piece where each tendon ends
-        self.k_desc = self.model.tendon_stiffness_nominal()              # per piece
+        self.k_desc = self.model.tendon_stiffness_nominal()              # per piece (rigid where none is described)
         self.k_soft = 0.1                                               # N/m, tension-control limit
         self.sl = self.model.param_slices()
         self._warm: dict = {}
 
     def role_sizes(self) -> dict[str, int]:
-        return {"stiffness_scale": self.m, "tendon_angle": self.n, "tendon_stiffness_scale": 1, "tendon_hardening": 1,
+        return {"stiffness_scale": self.m, "tendon_angle": self.n, "tendon_compliance": 1, "tendon_hardening": 1,
                 "gravity": 3}
+
+    def assumptions(self) -> list[dict[str, str]]:
+        """What the nominal model assumes where the description is silent (pcc-statics' list, on
+        the described robot: the pieces' virtual tendons are the kernel's own)."""
+        from robots.models.pcc_statics import description_assumptions
+
+        return description_assumptions(self.robot)
+
+    def piece_stiffness(self, values: dict) -> np.ndarray:
+        """Tendon stiffness (N/m) per piece: the described compliance plus the ``tendon_compliance``
+        role (m/N, in series), no stiffer than a rigid tendon."""
+        return series_stiffness(self.k_desc, float(values.get("tendon_compliance", 0.0)))
 
     def tendon_stiffness(self, values: dict) -> np.ndarray:
         """Per-tendon stiffness (N/m) used, for stretch = T / k."""
         if self.actuation == "tension":
             return np.full(self.n, self.k_soft)
-        scale = float(values.get("tendon_stiffness_scale", 1.0))
-        return (self.k_desc * scale)[self.section_of]
+        return self.piece_stiffness(values)[self.section_of]
 
     def evaluate(self, U: np.ndarray, gravity: np.ndarray | None, values: dict, jacobian: bool = False,
                  key: str = "") -> KernelOut:
@@ -102,7 +115,7 @@ class PccKernel:
             params["tendon_stiffness"] = np.full(mp, self.k_soft)
             Q = U / self.k_soft
         else:
-            params["tendon_stiffness"] = self.k_desc * float(values.get("tendon_stiffness_scale", 1.0))
+            params["tendon_stiffness"] = self.piece_stiffness(values)
             params["tendon_hardening"] = np.full(mp, float(values.get("tendon_hardening", 0.0)))
             Q = U
         P = np.empty((N, S, 3))
@@ -135,9 +148,9 @@ class PccKernel:
                 dP["tendon_angle"][rows] = Dp[..., sl["tendon_angle_offset"]][..., :self.n]
                 dR["tendon_angle"][rows] = Dr[..., sl["tendon_angle_offset"]][..., :self.n]
                 if self.actuation == "displacement":
-                    kd = self.k_desc
-                    dP["tendon_stiffness_scale"][rows] = (Dp[..., sl["tendon_stiffness"]] @ kd)[..., None]
-                    dR["tendon_stiffness_scale"][rows] = (Dr[..., sl["tendon_stiffness"]] @ kd)[..., None]
+                    dk = -params["tendon_stiffness"] ** 2                   # d k / d compliance
+                    dP["tendon_compliance"][rows] = (Dp[..., sl["tendon_stiffness"]] @ dk)[..., None]
+                    dR["tendon_compliance"][rows] = (Dr[..., sl["tendon_stiffness"]] @ dk)[..., None]
                     dP["tendon_hardening"][rows] = Dp[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
                     dR["tendon_hardening"][rows] = Dr[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
                     dPu[rows] = Dp[..., sl["zero_offset"]][..., :self.n]
@@ -149,6 +162,15 @@ class PccKernel:
         if jacobian:
             out.dP, out.dR, out.dPu, out.dRu = dP, dR, dPu, dRu
         return out
+
+
+def series_stiffness(k: np.ndarray, compliance: float) -> np.ndarray:
+    """Stiffness (N/m) of springs ``k`` with ``compliance`` (m/N) added in series, capped at a rigid
+    tendon's (a negative compliance stiffens a described tendon, down to rigid)."""
+    from robots.models.pcc_statics import RIGID_TENDON_STIFFNESS
+
+    c = np.maximum(1.0 / np.asarray(k, dtype=float) + compliance, 1.0 / RIGID_TENDON_STIFFNESS)
+    return 1.0 / c
 
 
 def _pieces(robot, max_piece: float):
@@ -188,18 +210,22 @@ class GenericKernel:
         self.has_tendon_k = "tendon_stiffness" in specs
         self.takes_gravity = model.capabilities.gravity
 
+    def assumptions(self) -> list[dict[str, str]]:
+        """None declared: a generic model takes the description as it is."""
+        return []
+
     def role_sizes(self) -> dict[str, int]:
         sizes = {"stiffness_scale": self.m}
         if self.takes_gravity:
             sizes["gravity"] = 3
         if self.has_tendon_k and self.actuation == "displacement":
-            sizes["tendon_stiffness_scale"] = 1
+            sizes["tendon_compliance"] = 1
         return sizes
 
     def tendon_stiffness(self, values: dict) -> np.ndarray:
         if self.has_tendon_k:
             k0 = np.broadcast_to(np.asarray(self.specs["tendon_stiffness"].nominal, float), (self.specs["tendon_stiffness"].size,))
-            k = k0 * float(values.get("tendon_stiffness_scale", 1.0))
+            k = series_stiffness(k0, float(values.get("tendon_compliance", 0.0)))
             return np.broadcast_to(k, (self.n,)) if k.size in (1, self.n) else np.full(self.n, float(k.mean()))
         return np.full(self.n, np.inf)
 
@@ -210,9 +236,9 @@ class GenericKernel:
             out[self.stiff_name] = nom * np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))
             if self.m == 1:
                 out[self.stiff_name] = float(out[self.stiff_name][0])
-        if self.has_tendon_k and "tendon_stiffness_scale" in values:
+        if self.has_tendon_k and "tendon_compliance" in values:
             spec = self.specs["tendon_stiffness"]
-            out["tendon_stiffness"] = np.asarray(spec.nominal, float) * float(values["tendon_stiffness_scale"])
+            out["tendon_stiffness"] = series_stiffness(spec.nominal, float(values["tendon_compliance"]))
         return out
 
     def _one(self, u, g, values):
@@ -259,9 +285,11 @@ class GenericKernel:
                 dPu[i, ..., j] = (Pp - Pm) / (2 * h)
                 dRu[i, ..., j] = (Rp - Rm) / (2 * h)
             for role, k in sizes.items():
-                base = np.broadcast_to(np.asarray(values.get(role, 1.0 if role != "gravity" else g_all[i]), float), (k,))
+                default, step = ROLE_ORIGIN.get(role, (1.0, 1e-5))
+                base = np.broadcast_to(np.asarray(values.get(role, default if role != "gravity" else g_all[i]), float),
+                                       (k,))
                 for c in range(k):
-                    h = 1e-5 * max(abs(base[c]), 1.0)
+                    h = step * max(abs(base[c]), 1.0)
                     vp, vm = dict(values), dict(values)
                     bp, bm = base.copy(), base.copy()
                     bp[c] += h

@@ -9,7 +9,7 @@ model with the common interface can be given it or not:
   mechanics feels (encoder zero, gear play, capstan friction, creep, actuation consumed by axial
   compression). It sees whole trials in time order, so it may have memory (hysteresis, creep);
 * **model** (:meth:`Effect.model`): values for *roles* of the mechanics model (``gravity``: the
-  gravity vector per sample, ``tendon_stiffness_scale``, ``tendon_hardening``), with their
+  gravity vector per sample, ``tendon_compliance``, ``tendon_hardening``), with their
   derivatives with respect to the effect's parameters;
 * **output** (:meth:`Effect.output`): a per-sample linear map of the backbone positions at the
   model's stations (axial compression of an inextensible model's shape).
@@ -50,6 +50,7 @@ class SampleContext:
     gravity: np.ndarray | None = None       # (N, 3) m/s^2 per sample (base frame) from mounts
     gravity_known: bool = False             # the direction comes from mounts / the description
     has_mass: bool = True                   # the description gives the body a mass
+    tendon_compliance: np.ndarray | None = None   # (n,) m/N described per tendon (0: none given, rigid)
     info: dict = field(default_factory=dict)
 
     @property
@@ -74,7 +75,7 @@ class SampleContext:
         return SampleContext(self.actuation, self.u[rows], self.t[rows], np.array(new_starts, dtype=int), self.rest,
                              self.span, self.length, self.section_of, self.n_sections, self.tendon_end,
                              self.section_ends, None if self.gravity is None else self.gravity[rows],
-                             self.gravity_known, self.has_mass, dict(self.info))
+                             self.gravity_known, self.has_mass, self.tendon_compliance, dict(self.info))
 
 
 @dataclass

@@ -57,7 +57,39 @@ from robots.errors import ModelInputError
 from robots.models.base import Capabilities, Model, ParamSpec, Shape
 from robots.models.constant_curvature import Arc, backbone_from_arcs
 
-DEFAULT_TENDON_STIFFNESS = 5000.0  # N/m, used when the description gives none (assumed)
+#: N/m: a tendon the description gives no stiffness is inextensible (the usual Rucker-Webster
+#: assumption), represented by a stiffness about a thousand times the bending stiffness a tendon
+#: of a millimetre-scale rod feels (it stretches 10 um at 10 N); the tendon_elasticity effect of the
+#: diagnosis (absolute compliance) finds a real tendon and drive
+RIGID_TENDON_STIFFNESS = 1e6
+#: N: the slack smoothing width is at most this force over the stiffest tendon's stiffness, so a
+#: rigid tendon's smoothing stays a micrometre (stiffnesses up to 5e4 N/m keep ``slack_width``)
+SLACK_FORCE = 1.0
+
+
+def description_assumptions(robot) -> list[dict[str, str]]:
+    """What pcc-statics assumes where the description of ``robot`` is silent: what, why, and what it
+    would change if it were wrong (diagnosis reports list them)."""
+    raw = robot.to_dict()
+    out = []
+    missing = [t["name"] or f"tendon_{i + 1}" for i, t in enumerate(raw["tendons"]) if t.get("stiffness") is None]
+    if missing and not (raw.get("effects") or {}).get("tendon_stiffness"):
+        out.append({"what": f"inextensible tendons ({RIGID_TENDON_STIFFNESS:.0e} N/m) for "
+                            f"{', '.join(missing)}",
+                    "why": "the description gives no tendon stiffness (Rucker-Webster's usual assumption)",
+                    "changes": "a compliant tendon or drive turns part of each commanded displacement into "
+                               "stretch: the tendon_elasticity effect finds that compliance"})
+    if not (raw.get("effects") or {}).get("pretension"):
+        out.append({"what": "no pretension: every tendon just taut at zero command",
+                    "why": "the description gives no pretension",
+                    "changes": "slack or preloaded tendons at zero command shift the bend of small "
+                               "commands: the calibration_offset effect finds them"})
+    if raw["backbone"].get("axial_modulus") is None:
+        out.append({"what": "axial modulus = Young's modulus of the backbone",
+                    "why": "the description gives no axial_modulus",
+                    "changes": "a softer axial backbone shortens under the tendons' common pull: the "
+                               "axial_compression effect finds it"})
+    return out
 
 
 def _jit_dir() -> Path:
@@ -153,7 +185,6 @@ class PccStaticsModel(Model):
             raise ModelInputError(f"model 'pcc-statics' needs tendons; robot '{robot.name}' has none")
         if slack_width <= 0:
             raise ModelInputError(f"slack_width must be > 0 m, got {slack_width}")
-        self.eps = float(slack_width)
         self.points_per_section = points_per_section
         self.max_iterations = max_iterations
         self.tol = tol
@@ -177,6 +208,7 @@ class PccStaticsModel(Model):
         self.ne = len(self.el_bounds)
         self.n = robot.n_tendons
         self.section_of = np.array([robot.tendon_section(i) for i in range(self.n)], dtype=int)
+        self.eps = min(float(slack_width), SLACK_FORCE / float(self.tendon_stiffness_nominal().max()))
         self._specs = self._make_specs()
         self._names = list(self._specs)
         self._slices = {}
@@ -192,8 +224,9 @@ class PccStaticsModel(Model):
     # -- parameters -------------------------------------------------------------------------
     def tendon_stiffness_nominal(self) -> np.ndarray:
         """Nominal tendon stiffness (N/m) per section: the mean of its tendons' (the description's
-        default where a tendon gives none); the diagnosis kernel scales it."""
-        default = self.robot.effects.get("tendon_stiffness", DEFAULT_TENDON_STIFFNESS)
+        default where a tendon gives none, inextensible where neither does); the diagnosis kernel
+        adds a compliance to it."""
+        default = self.robot.effects.get("tendon_stiffness") or RIGID_TENDON_STIFFNESS
         per = np.array([t.stiffness if t.stiffness is not None else default for t in self.robot.tendons])
         return np.array([per[self.section_of == k].mean() if np.any(self.section_of == k) else default
                          for k in range(self.m)])
@@ -208,7 +241,8 @@ class PccStaticsModel(Model):
         return {
             "bending_stiffness_scale": ParamSpec(tuple([1.0] * m), 0.05, 20.0, "1", m,
                                                  "EI of each section relative to the description's E I"),
-            "tendon_stiffness": ParamSpec(tuple(k0.tolist()), float(k0.min()) / 100.0, float(k0.max()) * 100.0, "N/m", m,
+            "tendon_stiffness": ParamSpec(tuple(k0.tolist()), min(float(k0.min()) / 100.0, 100.0),
+                                          float(k0.max()) * 100.0, "N/m", m,
                                           "axial stiffness of the tendons ending in each section (tendon + drive)"),
             "tendon_angle_offset": ParamSpec(tuple([0.0] * n), -0.6, 0.6, "rad", n,
                                              "correction to each tendon's angular position"),
@@ -231,6 +265,10 @@ class PccStaticsModel(Model):
 
     def parameters(self) -> dict[str, ParamSpec]:
         return dict(self._specs)
+
+    def assumptions(self) -> list[dict[str, str]]:
+        """What this model assumes where the description is silent (:func:`description_assumptions`)."""
+        return description_assumptions(self.robot)
 
     def nominal_vector(self) -> np.ndarray:
         return np.concatenate([np.broadcast_to(np.asarray(s.nominal, float), (s.size,)) for s in self._specs.values()])
