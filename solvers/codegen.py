@@ -22,7 +22,8 @@ import casadi as ca
 
 #: bump when the generated code changes shape, so stale libraries are not loaded
 FORMAT = 1
-FLAGS = ("-O1",)
+FLAGS = ("-O1",)            # generated code: -O2 compiles the rod's Jacobian several times slower
+SOURCE_FLAGS = ("-O3",)     # hand-written sources: small, and their loops vectorise
 
 
 def cache_dir() -> Path:
@@ -41,7 +42,7 @@ def find_compiler() -> str | None:
 
 def cache_key(*parts: object) -> str:
     """Hex digest of ``parts`` (JSON-serialisable), the CasADi version, the code format and flags."""
-    blob = json.dumps([parts, ca.__version__, FORMAT, FLAGS], sort_keys=True, default=repr)
+    blob = json.dumps([parts, ca.__version__, FORMAT, FLAGS, SOURCE_FLAGS], sort_keys=True, default=repr)
     return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
 
@@ -64,8 +65,12 @@ def build_library(functions: list[ca.Function], tag: str, compiler: str,
         src = Path(cg.generate(tmp + os.sep))
         note(f"compiling {tag} ({src.stat().st_size / 1e6:.1f} MB of C, once; cached in {target.parent})")
         built = Path(tmp) / "lib.so"
-        subprocess.run([compiler, *FLAGS, "-fPIC", "-shared", *(f"-D{d}" for d in defines), str(src),
-                        *map(str, sources), "-o", str(built), "-lm"],
+        objects = []
+        for i, source in enumerate(sources):
+            objects.append(str(Path(tmp) / f"source{i}.o"))
+            subprocess.run([compiler, *SOURCE_FLAGS, "-fPIC", "-c", *(f"-D{d}" for d in defines), str(source),
+                            "-o", objects[-1]], check=True, capture_output=True, timeout=600)
+        subprocess.run([compiler, *FLAGS, "-fPIC", "-shared", str(src), *objects, "-o", str(built), "-lm"],
                        check=True, capture_output=True, timeout=1800)
         target.parent.mkdir(parents=True, exist_ok=True)
         partial = target.with_name(f".{target.name}.{os.getpid()}.tmp")

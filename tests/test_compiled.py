@@ -79,15 +79,16 @@ def test_compiled_path_matches_fallback_rao2021_tip_load():
 
 
 @needs_compiler
-def test_unconverged_compiled_solve_falls_back(seed001_pair):
-    model, _ = seed001_pair
-    prob = model.problem()
-    res = prob.compiled.solve(prob.guess(model.pack(np.array([3.0, 0.2, 0.2, 0.2]))[1], np.zeros(4)),
-                              model.pack(np.array([3.0, 0.2, 0.2, 0.2]))[1], tol=1e-10, max_iter=1)
-    assert not res.converged and res.factor is None
+def test_unconverged_compiled_solve_falls_back(seed001_pair, monkeypatch):
+    model, reference = seed001_pair
+    compiled = model.problem().compiled
+    one_step = compiled.solve
+    monkeypatch.setattr(compiled, "solve", lambda w0, p, tol, factor=None: one_step(w0, p, tol, factor, max_iter=1))
+    u = np.array([3.0, 0.2, 0.2, 0.2])
     model.forget_warm_start()
-    _, sol = model.solve(np.array([3.0, 0.2, 0.2, 0.2]))
-    assert sol.residual <= 1e-10
+    _, sol = model.solve(u)   # cold: one chord step from the guess is not enough
+    assert sol.path == "fallback" and sol.residual <= 1e-10
+    assert np.linalg.norm(model.tip(u) - reference.tip(u)) < 1e-9 * model.robot.length
 
 
 def test_cache_key_follows_the_description():
