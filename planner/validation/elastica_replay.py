@@ -102,7 +102,8 @@ def _kernel():
         for el in range(n):
             for b in range(3):
                 T_out[b, el] += Q[b, 0, el] * Ce[0, el] + Q[b, 1, el] * Ce[1, el] + Q[b, 2, el] * Ce[2, el]
-                T_out[b, el] -= c * (J[b, 0, el] * omega[0, el] + J[b, 1, el] * omega[1, el] + J[b, 2, el] * omega[2, el])
+                T_out[b, el] -= c * (J[b, 0, el] * omega[0, el] + J[b, 1, el] * omega[1, el]
+                                     + J[b, 2, el] * omega[2, el])
 
     _KERNEL = loads
     return loads

@@ -114,14 +114,15 @@ def inverse_roundtrip(targets: int = 20, seed: int = 2, name: str = "seed001-tdc
 
 def run(progress_factory=None, quick: bool = False) -> dict:
     n = 5 if quick else 50
-    cases = [case("Kirchhoff, no gravity, parallel routing vs exact CC: max tip error", cc_agreement(sets=4 if quick else 20),
-                  "of length", 1e-6, "lower"),
+    cases = [case("Kirchhoff, no gravity, parallel routing vs exact CC: max tip error",
+                  cc_agreement(sets=4 if quick else 20), "of length", 1e-6, "lower"),
              case(f"collocation vs scipy shooting, {n} random tension sets: max tip error", shooting_agreement(n),
                   "of length", 1e-6, "lower"),
              case("default discretisation vs fine reference: tip error", default_error() * 1e3, "mm", 1e-3, "lower")]
     inv = inverse_roundtrip(5 if quick else 20)
     cases.append(case("inverse then forward: max tip error (reachable targets)", inv["worst_m"], "m", 1e-6, "lower"))
-    cases.append(case("inverse: smallest tension minus preload", inv["min_tension"] - inv["preload"], "N", 0.0, "higher"))
+    cases.append(case("inverse: smallest tension minus preload", inv["min_tension"] - inv["preload"], "N", 0.0,
+                      "higher"))
     cases.append(case("inverse: max tension minus limit", inv["max_tension"] - inv["limit"], "N", 0.0, "lower"))
     # the convergence table (12 discretisations against a degree-6 reference) is a report, not a
     # case: full runs only

@@ -142,7 +142,8 @@ def run(progress_factory=None, quick: bool = False) -> dict:
         tau = res.actuation
         commands.append((planner.tendon_displacements(tau) + tau / bench.k)[bench.distal])
     plan = bench.score(commands)
-    straight = planner.tendon_displacements(np.where(hi > 0, PRELOAD, 0.0))[bench.distal] + PRELOAD / bench.k[bench.distal]
+    straight = (planner.tendon_displacements(np.where(hi > 0, PRELOAD, 0.0))[bench.distal]
+                + PRELOAD / bench.k[bench.distal])
 
     cases = [
         case("kinematics (CC IK): peak-to-peak tip pitch", cc["pitch_p2p_deg"], "deg", 0.0, "higher"),

@@ -58,7 +58,8 @@ def select_effects(ds, robot, model: str, nfev: int, families=CV_FAMILIES) -> tu
 
 def _details(e: dict) -> dict:
     return {"rms_mm": e["rms_mm"], "p95_mm": e["p95_mm"], "max_mm": e["max_mm"], "mean_pct": e["mean_pct"],
-            "n": e["n"], "by_pattern_mean_mm": {k: round(v["mean_mm"], 3) for k, v in e["by_pattern"].items() if v.get("n")}}
+            "n": e["n"],
+            "by_pattern_mean_mm": {k: round(v["mean_mm"], 3) for k, v in e["by_pattern"].items() if v.get("n")}}
 
 
 def run(progress_factory=None, quick: bool = False, model: str | None = None) -> dict:
@@ -89,8 +90,8 @@ def run(progress_factory=None, quick: bool = False, model: str | None = None) ->
                               PUBLISHED_MM, "lower"))
         else:
             cases.append(case(f"{v} val: mean tip error, % of length (authors' v4 result: 4.1 %)", val["mean_pct"],
-                              "% of length", PUBLISHED_PCT, "lower", mean_mm=val["mean_mm"], **{k: x for k, x in d.items()
-                                                                                              if k != "mean_pct"}))
+                              "% of length", PUBLISHED_PCT, "lower", mean_mm=val["mean_mm"],
+                              **{k: x for k, x in d.items() if k != "mean_pct"}))
         extra["fits"][v] = {"train_mean_mm": train["mean_mm"], "val_mean_mm": val["mean_mm"],
                             "fit_s": cal.timing["fit_s"], "evaluations": cal.fit.nfev if cal.fit else None,
                             "gauges": cal.identifiability.get("gauges", []),

@@ -55,7 +55,8 @@ def rao_robot_description(ei_scale: float = 1.0) -> dict:
                for k, (a, e) in enumerate([(0.0, L), (math.pi, L), (0.0, 2 * L), (math.pi, 2 * L)])]
     return {"name": "rao2021-tdcr", "kind": "tendon-rod", "gravity": [0.0, 0.0, 0.0],
             "description": "TDCR of the Rao et al. 2021 case study (Table 3)",
-            "backbone": {"length": 2 * L, "outer_radius": 0.0004, "youngs_modulus": 2.11e11 * ei_scale, "density": 7800.0},
+            "backbone": {"length": 2 * L, "outer_radius": 0.0004, "youngs_modulus": 2.11e11 * ei_scale,
+                         "density": 7800.0},
             "tendons": tendons}
 
 
@@ -76,7 +77,8 @@ def fully_constrained_tip(robot, u) -> np.ndarray:
     return backbone_from_arcs(arcs, 1).tip_position
 
 
-def _errors(model, reference: list[tuple[np.ndarray, np.ndarray]], sets, loads=None) -> tuple[np.ndarray, np.ndarray, float]:
+def _errors(model, reference: list[tuple[np.ndarray, np.ndarray]], sets,
+            loads=None) -> tuple[np.ndarray, np.ndarray, float]:
     """Tip position errors (% of length), orientation errors (deg) and mean cold solve time (s)."""
     L = model.robot.length
     ep, er, t = [], [], 0.0
@@ -105,7 +107,8 @@ def _rao_cases(quick: bool, progress) -> list[dict]:
     robot = load_dict(rao_robot_description())
     sets = rao_tension_sets(robot)
     ref, t_cos = _cosserat_reference(robot, sets)
-    exact = max(np.linalg.norm(p - fully_constrained_tip(robot, u)) for u, (p, _) in zip(sets, ref)) / robot.length * 100
+    exact = max(np.linalg.norm(p - fully_constrained_tip(robot, u))
+                for u, (p, _) in zip(sets, ref)) / robot.length * 100
     cases = [case("reference check: Cosserat vs exact constant-curvature solution, 16 Rao tension sets, max", exact,
                   "% of length", 0.05, "lower")]
     ns = [1, 2, 4, 6, 10, 13] if quick else list(range(1, 14))
@@ -130,8 +133,8 @@ def _rao_cases(quick: bool, progress) -> list[dict]:
              "", 1.0, "lower", table=table, cosserat_ms=1e3 * t_cos),
         case("Fig. 10a: e_P(1 disk) / e_P(10 disks)", ep_n[0] / ep_n[i10], "", 10.0, "higher",
              rao_vc_vs_vcref=9.12 / 0.16),
-        case("Fig. 10c: PRB compute time grows with the disks (t(13) / t(2))", t_n[-1] / t_n[ns.index(2)], "", 1.5, "higher",
-             note="wall-clock ratio in this run; Rao: the PRB becomes slower than the VC model for n > 4"),
+        case("Fig. 10c: PRB compute time grows with the disks (t(13) / t(2))", t_n[-1] / t_n[ns.index(2)], "", 1.5,
+             "higher", note="wall-clock ratio in this run; Rao: the PRB becomes slower than the VC model for n > 4"),
     ]
     return cases
 
@@ -153,8 +156,8 @@ def _stiffness_cases(quick: bool, progress) -> list[dict]:
     out = []
     for name, label in (("planar", "planar (x, in the bending plane)"), ("transverse", "transverse (y)")):
         worst = max(r["e_P_pct"] for r in rows[name])
-        out.append(case(f"Fig. 11: 0.5 N {label} tip force, 10 disks, EI x 0.1-10: worst mean e_P", worst, "% of length",
-                        TARGET_PCT, "lower", table=rows[name],
+        out.append(case(f"Fig. 11: 0.5 N {label} tip force, 10 disks, EI x 0.1-10: worst mean e_P", worst,
+                        "% of length", TARGET_PCT, "lower", table=rows[name],
                         note="Rao's errors fall with stiffness against VCref; against fully constrained tendons the "
                              "tendon-path gap dominates and stays ~flat"))
     return out
@@ -214,8 +217,8 @@ def _sorosim_cases(quick: bool, progress) -> list[dict]:
             tip = model.forward([], loads=loads, gravity=c.gravity).tip_position
             errors.append(100 * np.linalg.norm(tip - c.positions[-1]) / robot.length)
         out.append(case(f"SoRoSim {key} rod, gravity + mid/tip wrenches, 3R PRB with 10 subsegments: max tip error "
-                        f"over {len(shapes)} reference shapes", float(np.max(errors)), "% of length", TARGET_PCT, "lower",
-                        mean_pct=float(np.mean(errors))))
+                        f"over {len(shapes)} reference shapes", float(np.max(errors)), "% of length", TARGET_PCT,
+                        "lower", mean_pct=float(np.mean(errors))))
         progress.update(1, f"sorosim {key}")
     return out
 

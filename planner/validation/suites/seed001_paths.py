@@ -43,7 +43,8 @@ from planner.validation import case, spread, suite_result
 from robots.description import load_robot
 
 SUITE = "seed001-paths"
-SUMMARY = "Seed 001's six demand paths: inverse dynamics at 100 Hz, verified by forward replay at 400 Hz (target <= 0.1 % of 0.113 m)"
+SUMMARY = ("Seed 001's six demand paths: inverse dynamics at 100 Hz, verified by forward replay at 400 Hz "
+           "(target <= 0.1 % of 0.113 m)")
 DIAGONAL = 0.113
 TARGET_PCT = 0.1
 PATHS = ("horizontal", "vertical", "diagonal", "circle", "square", "s-shape")

@@ -21,10 +21,9 @@ target is not moved. ``--quick``: 50 shapes per rod drawn evenly across all 500.
 from __future__ import annotations
 
 import numpy as np
-
-from planner.progress import null_progress
 from scipy.optimize import lsq_linear
 
+from planner.progress import null_progress
 from planner.validation import case, shared_path, skipped, spread, suite_result
 from planner.validation.sorosim import ROD_FILES, read_statics, station_arc_lengths
 from robots.description import load_robot
@@ -84,7 +83,8 @@ def rounding_check(rod: str, index: int) -> float:
     prob = model.problem((L / 2, L))
 
     def positions(x):
-        loads = Loads(points=(PointLoad(L / 2, tuple(x[3:6]), tuple(x[6:9])), PointLoad(L, tuple(x[9:12]), tuple(x[12:15]))))
+        loads = Loads(points=(PointLoad(L / 2, tuple(x[3:6]), tuple(x[6:9])),
+                              PointLoad(L, tuple(x[9:12]), tuple(x[12:15]))))
         _, sol = model.solve([], loads=loads, gravity=x[:3])
         return prob.tr.interpolate(sol.w, s / L)[:, :3] * L
 
@@ -113,7 +113,8 @@ def run(progress_factory=None, quick: bool = False) -> dict:
         idx = shape_indices(rod, limit)
         worst = idx[int(np.argmax(pct))]
         extra[rod] = {"p99_pct": float(np.quantile(pct, 0.99)), "worst_shape": worst,
-                      "shapes_over_target": int(np.sum(pct > TARGET_MAX)), "shapes_used": "all" if limit is None else idx}
+                      "shapes_over_target": int(np.sum(pct > TARGET_MAX)),
+                      "shapes_used": "all" if limit is None else idx}
         if pct.max() > TARGET_MAX:
             extra[rod]["worst_shape_pct_with_loads_within_their_rounding"] = rounding_check(rod, worst)
             extra[rod]["known_miss"] = ("the reference prints its loads to 4 decimals; within that rounding the worst "

@@ -66,7 +66,8 @@ def _identification_cases(draws: int, progress) -> list[dict]:
         errors = np.array(errors)
         rms = float(np.sqrt(np.mean(errors**2)) * 100)
         cases.append(case(f"{name}: estimator check (angles from the same PRB): K from noisy angles (sigma "
-                          f"{NOISE_DEG} deg, 3 forces), RMS error over {draws} draws", rms, "%", 2.0, "lower", max_error_pct=float(np.max(np.abs(errors)) * 100),
+                          f"{NOISE_DEG} deg, 3 forces), RMS error over {draws} draws", rms, "%", 2.0, "lower",
+                          max_error_pct=float(np.max(np.abs(errors)) * 100),
                           within_2pct=float(np.mean(np.abs(errors) <= 0.02)), true_K_Nmm_per_rad=K * 1e3,
                           forces_N=forces.tolist()))
         # noise-free: Algorithm 1 must return the generating K to solver precision
@@ -86,7 +87,8 @@ def _monotone_cases() -> list[dict]:
         holes_x = np.array([model.forward([f, 0.0]).tip_position[0] for f in forces])
         step = float(np.min(np.diff(tips)))
         cases.append(case(f"{name}: smallest tip-angle increase per force step up to self-contact", math.degrees(step),
-                          "deg", 1e-9, "higher", contact_force_N=f_contact, tip_angle_at_contact_deg=math.degrees(tips[-1]),
+                          "deg", 1e-9, "higher", contact_force_N=f_contact,
+                          tip_angle_at_contact_deg=math.degrees(tips[-1]),
                           tip_x_monotone=bool(np.all(np.diff(holes_x) > 0))))
     return cases
 

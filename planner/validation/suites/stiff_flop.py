@@ -29,13 +29,13 @@ import numpy as np
 
 from planner.validation import case, suite_result
 from robots.description import load_robot
+from robots.models.base import TipTarget
 from robots.models.loads import Loads, PointLoad
 from robots.models.pneumatic.estimation import estimate_contact_force, quarter_of, synthetic_measurement
 from robots.models.pneumatic.kernel import Kernel
-from robots.models.pneumatic.laws import LawRangeError, gent_uni_fit, gent_nr_fit, make_law
+from robots.models.pneumatic.laws import LawRangeError, gent_nr_fit, gent_uni_fit, make_law
 from robots.models.pneumatic.loop import LoopModel
 from robots.models.pneumatic.model import PneumaticModel
-from robots.models.base import TipTarget
 
 SUITE = "stiff-flop"
 SUMMARY = "seed 003 pneumatic segment: chamber laws, discretisation, force estimation (synthetic), inverse"
@@ -72,7 +72,7 @@ def _chamber_law_cases() -> tuple[list[dict], dict]:
                       d50 / d1, "x", 10.0, "higher", group="chamber laws", at_1_percent=d1, at_50_percent=d50))
     lam = np.linspace(1.001, 2.0, 200)
     sig = GU.stress(lam, E)
-    gap = max(abs(st(NU, x) - l) for x, l in zip(sig, lam))
+    gap = max(abs(st(NU, x) - stretch) for x, stretch in zip(sig, lam))
     cases.append(case("gent-uni vs neo-hookean-uni up to lambda = 2, max stretch difference (Table 2: equal rows)",
                       gap, "", 0.05, "lower", group="chamber laws"))
     s3 = NU.stress(3.0, E)
@@ -263,9 +263,9 @@ def _force_cases(robot, per_location: int, progress_factory) -> tuple[list[dict]
             "estimator": "body-frame force of any direction (contact='any') at a fitted arc length",
             "paper_rows": {"seed 003 abstract, hardware: MAE below": PAPER_MAE_N,
                            "seed 003 Figs. 14-16, hardware MAE range N": [0.009, 0.041]},
-            "not_modelled_here": "a truth with another chamber law (e.g. neo-hookean-uni at 1.33 bar) changes the shape "
-                                 "by centimetres; the estimator, which does not fit the law, then misattributes it "
-                                 "(seen: 0.35 N at the tip even with the F/T sensor)"}
+            "not_modelled_here": "a truth with another chamber law (e.g. neo-hookean-uni at 1.33 bar) changes the "
+                                 "shape by centimetres; the estimator, which does not fit the law, then "
+                                 "misattributes it (seen: 0.35 N at the tip even with the F/T sensor)"}
     info[NO_FT] = {loc: {"mae_N": float(np.mean(r["err"])), "mean_vector_error_N": float(np.mean(r["vec"])),
                          "mean_cramer_rao_std_N": float(np.mean(r["crb"])), "quarter_correct": float(np.mean(r["ok"]))}
                    for loc, r in results[NO_FT].items()}

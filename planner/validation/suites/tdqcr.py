@@ -31,7 +31,8 @@ from robots.models import get_model
 from robots.models.subsegment import StaticToKinematicMap, equivalent_rod_description
 
 SUITE = "tdqcr"
-SUMMARY = "seed 004 subsegment statics: PRB/Cosserat agreement at mu = 0, capstan friction, Fig. 13 NSS ordering, S2K map"
+SUMMARY = ("seed 004 subsegment statics: PRB/Cosserat agreement at mu = 0, capstan friction, Fig. 13 NSS ordering, "
+           "S2K map")
 
 ROBOT = "seed004-tdqcr"
 PAPER_CROSSING_G = {"medium": 670, "NSS": 1390, "high": 1600}   # seed 004, Fig. 13
@@ -65,14 +66,17 @@ def _agreement_cases(robot) -> list[dict]:
     prb = get_model("prbm", rod, pattern="1r", gravity=False)
     cos = get_model("cosserat", rod, actuation="tension", gravity=False)
     L = robot.length
-    sets = [{"t12": 10.0}, {"t22": 10.0}, {"t12": 10.0, "t24": 10.0}, {"t11": 7.5, "t22": 7.5}, {"t13": 5.0, "t23": 10.0}]
+    sets = [{"t12": 10.0}, {"t22": 10.0}, {"t12": 10.0, "t24": 10.0}, {"t11": 7.5, "t22": 7.5},
+            {"t13": 5.0, "t23": 10.0}]
     e_prb, e_cos, e_prb_cos, rows = [], [], [], []
     for scale in (1.0, 2.0):
         for t in sets:
             u = _u(sub, {k: v * scale for k, v in t.items()})
             a, b, c = sub.forward(u).tip_position, prb.forward(u).tip_position, cos.forward(u).tip_position
-            rows.append({"tensions": {k: v * scale for k, v in t.items()}, "vs_prb_pct": 100 * np.linalg.norm(a - b) / L,
-                         "vs_cosserat_pct": 100 * np.linalg.norm(a - c) / L, "prb_vs_cosserat_pct": 100 * np.linalg.norm(b - c) / L})
+            rows.append({"tensions": {k: v * scale for k, v in t.items()},
+                         "vs_prb_pct": 100 * np.linalg.norm(a - b) / L,
+                         "vs_cosserat_pct": 100 * np.linalg.norm(a - c) / L,
+                         "prb_vs_cosserat_pct": 100 * np.linalg.norm(b - c) / L})
             if scale == 1.0:
                 e_cos.append(rows[-1]["vs_cosserat_pct"])
             e_prb.append(rows[-1]["vs_prb_pct"])
@@ -80,9 +84,11 @@ def _agreement_cases(robot) -> list[dict]:
     return [
         case("mu = 0, no gravity: tip vs 1R PRB of the same stiffness, max over 10 loadings (<= 20 N)", max(e_prb),
              "% of length", 0.5, "lower", rows=rows),
-        case("mu = 0, no gravity: tip vs Cosserat rod of the same stiffness, max over 5 loadings (<= 10 N, 5 disks/section)",
+        case("mu = 0, no gravity: tip vs Cosserat rod of the same stiffness, max over 5 loadings "
+             "(<= 10 N, 5 disks/section)",
              max(e_cos), "% of length", 2.0, "lower",
-             note="Cosserat tendons are fully constrained; 5 disks per section leave the partial-constraint gap of Rao's Fig. 10"),
+             note="Cosserat tendons are fully constrained; 5 disks per section leave the partial-constraint gap "
+                  "of Rao's Fig. 10"),
         case("mu = 0: the Cosserat gap is the tendon path (|gap(subsegment) / gap(PRB) - 1|, max over 10 loadings)",
              max(e_prb_cos), "%", 5.0, "lower"),
     ]
@@ -108,11 +114,13 @@ def _friction_cases(robot) -> list[dict]:
             predicted = np.exp(sign * mu * W)
             worst[sliding] = float(np.max(np.abs(ratio / predicted - 1.0)) * 100)
             ratios[sliding] = ratio
-        cases.append(case(f"friction, {names[tendon]} at {T:g} N: bend ratio theta(mu)/theta(0) vs exp(-mu W), max deviation",
+        cases.append(case(f"friction, {names[tendon]} at {T:g} N: bend ratio theta(mu)/theta(0) vs exp(-mu W), "
+                          "max deviation",
                           worst["pull"], "%", 1.0, "lower", ratios=ratios["pull"].tolist()))
         cases.append(case(f"friction, {names[tendon]}: paid out, bend ratio vs exp(+mu W), max deviation",
                           worst["release"], "%", 1.0, "lower", ratios=ratios["release"].tolist()))
-        cases.append(case(f"friction, {names[tendon]}: distal bend reduced most (largest step of the pull ratio, base to tip)",
+        cases.append(case(f"friction, {names[tendon]}: distal bend reduced most "
+                          "(largest step of the pull ratio, base to tip)",
                           float(np.max(np.diff(ratios["pull"]))), "", 0.0, "lower",
                           distal_ratio=float(ratios["pull"][-1])))
     return cases
@@ -138,10 +146,10 @@ def _fig13_cases(robot, quick: bool) -> list[dict]:
     violations = int(sum(1 for a, b in zip(order[:-1], order[1:]) if not a < b or a == math.inf))
     grams = {w: (None if c is None else c / 9.81e-3) for w, c in crossing.items()}
     return [
-        case("Fig. 13: tip height medium < NSS < high at every t22 tension (0.5-30 N), smallest margin", margin, "m", 1e-6,
-             "higher", tensions_N=tensions.tolist(), tip_height_m={w: h.tolist() for w, h in heights.items()}),
-        case("Fig. 13: order of the tensions where the tip drops below the base (violations)", violations, "", 0, "lower",
-             crossing_g=grams, paper_crossing_g=PAPER_CROSSING_G,
+        case("Fig. 13: tip height medium < NSS < high at every t22 tension (0.5-30 N), smallest margin", margin, "m",
+             1e-6, "higher", tensions_N=tensions.tolist(), tip_height_m={w: h.tolist() for w, h in heights.items()}),
+        case("Fig. 13: order of the tensions where the tip drops below the base (violations)", violations, "", 0,
+             "lower", crossing_g=grams, paper_crossing_g=PAPER_CROSSING_G,
              note="within the 30 N range a variant that never drops ranks last"),
     ]
 
@@ -155,10 +163,11 @@ def _map_cases(robot) -> list[dict]:
         theta = np.array(model.forward(_u(model, {tendon: 10.0})).info["subsegment_angles"])[k0:k0 + 5]
         jump = int(np.argmax(np.diff(theta))) + 2       # 1-based index of the subsegment after the largest rise
         cases.append(case(f"Fig. 15{'ab'[j]}: largest rise of the subsegment angle at subsegment {soft_from} "
-                          f"(first soft one) under {tendon} = 10 N (|index - {soft_from}|)", abs(jump - soft_from), "", 0,
-                          "lower", angles_deg=np.degrees(theta).tolist()))
+                          f"(first soft one) under {tendon} = 10 N (|index - {soft_from}|)", abs(jump - soft_from),
+                          "", 0, "lower", angles_deg=np.degrees(theta).tolist()))
     r2 = min(float(np.min(x)) for x in smap.linearity())
-    cases.append(case("Fig. 16: subsegment angles proportional to the section angle (worst R^2 of theta_ij = c_ij Theta_j)",
+    cases.append(case("Fig. 16: subsegment angles proportional to the section angle "
+                      "(worst R^2 of theta_ij = c_ij Theta_j)",
                       r2, "", 0.99, "higher"))
     # statics the map was not tabulated at: t12 = 12.3 N (between table nodes) and a C-shape
     worst_angle, worst_dl = 0.0, 0.0
