@@ -4,6 +4,7 @@ diagnosis itself runs in tests/test_diagnosis_stats.py, slow)."""
 
 from __future__ import annotations
 
+import json
 import math
 
 import numpy as np
@@ -97,7 +98,11 @@ def test_statistics_count_tentative_wrong_names_and_test_rows_only():
     assert s["none_claims"] == 1
     assert s["right_within_pct"] == 50.0
     assert s["ambiguity_truth_in_set_pct"] == 100.0
-    assert math.isnan(suite.statistics([_row(["creep"], ["creep"])])["ambiguity_truth_in_set_pct"])
+    empty = suite.statistics([_row(["creep"], ["creep"])])
+    assert empty["ambiguity_truth_in_set_pct"] is None                    # none given: null, and the row fails
+    rows = suite.target_rows("independent", empty)
+    json.dumps(rows, allow_nan=False)
+    assert not [r for r in rows if r["name"].startswith("[independent] ambiguity")][0]["pass"]
 
 
 def test_weak_protocol_is_judged_from_the_signature():

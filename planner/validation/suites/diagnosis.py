@@ -52,7 +52,7 @@ def diagnose_case(generator: str, c, root: str | Path) -> dict:
     except Exception as exc:                     # counted as a wrong answer, never as "no claim"
         return {"generator": generator, "case": c.name, "seed": c.seed, "role": c.role, "truth": sorted(c.effects),
                 "protocol": c.protocol, "found": ["<error>"], "confident": [], "ambiguity_sets": [],
-                "coverage": "error", "not_excited": [], "after_over_floor": float("inf"), "signature_m": 0.0,
+                "coverage": "error", "not_excited": [], "after_over_floor": None, "signature_m": 0.0,
                 "floor_m": c.noise_floor_m, "error": f"{type(exc).__name__}: {exc}"}
     row = {"generator": generator, "case": c.name, "seed": c.seed, "role": c.role, "truth": sorted(c.effects),
            "actuation": getattr(c, "actuation", "displacement"), "protocol": c.protocol,
@@ -74,6 +74,11 @@ def _pct(hits: int, n: int) -> float:
     return 100.0 * hits / n if n else float("nan")
 
 
+def _json_safe(x: float) -> float | None:
+    """NaN (no case of that kind) as null, so the result is valid JSON."""
+    return x if x is None or np.isfinite(x) else None
+
+
 def statistics(rows: list[dict]) -> dict:
     """The issue-14 rates over rows of one generator (test rows only)."""
     rows = [r for r in rows if r["role"] == "test"]
@@ -82,11 +87,11 @@ def statistics(rows: list[dict]) -> dict:
     pairs = [r for r in rich if len(r["truth"]) == 2]
     none = [r for r in rich if not r["truth"]]
     outside = [r for r in rich if r["truth"] and not set(r["truth"]) <= LIBRARY]
-    right = [r for r in single + pairs if r["found"] == r["truth"]]
+    right = [r for r in single + pairs if r["found"] == r["truth"] and r["after_over_floor"] is not None]
     sets = [(s, r["truth"]) for r in rich for s in r["ambiguity_sets"]]
     weak = [r for r in rows if r["protocol"] == "weak"]
     shown = [r["signature_m"] > SHOWN * r["floor_m"] for r in weak]
-    return {
+    stats = {
         "counts": {"single": len(single), "pairs": len(pairs), "none": len(none), "outside": len(outside),
                    "right": len(right), "ambiguity_sets": len(sets), "weak": len(weak)},
         "single_exact_pct": _pct(sum(r["found"] == r["truth"] for r in single), len(single)),
@@ -103,11 +108,13 @@ def statistics(rows: list[dict]) -> dict:
                                   (r["coverage"] != "poor" and r["truth"][0] not in r["not_excited"])
                                   for r, ok in zip(weak, shown)),
     }
+    return {k: v if k == "counts" else _json_safe(v) for k, v in stats.items()}
 
 
-def target_rows(generator: str, s: dict) -> list[dict]:
-    """The issue's targets as case() rows for one generator's statistics."""
-    c = s["counts"]
+def target_rows(generator: str, stats: dict) -> list[dict]:
+    """The issue's targets as case() rows for one generator's statistics (null: no such case, fails)."""
+    c = stats["counts"]
+    s = {k: float("nan") if v is None else v for k, v in stats.items()}
     g = f"[{generator}]"
     return [
         case(f"{g} single hidden effect named exactly ({c['single']} test cases)", s["single_exact_pct"], "%", 95.0,
@@ -119,7 +126,7 @@ def target_rows(generator: str, s: dict) -> list[dict]:
         case(f"{g} effect outside the library: no wrong name, tentative or confident ({c['outside']} test cases)",
              s["outside_clean_pct"], "%", 90.0, "higher"),
         case(f"{g} right effects named: test RMSE after <= {WITHIN} x noise floor ({c['right']} cases)",
-             s["right_within_pct"], "%", 80.0, "higher", median_after_over_floor=s["right_median_after_over_floor"]),
+             s["right_within_pct"], "%", 80.0, "higher", median_after_over_floor=stats["right_median_after_over_floor"]),
         case(f"{g} ambiguity sets that hold the truth ({c['ambiguity_sets']} sets; none given fails)",
              s["ambiguity_truth_in_set_pct"], "%", 95.0, "higher"),
     ] + ([case(f"{g} weak protocol judged from the data (signature vs {SHOWN} x floor): coverage disagrees "
