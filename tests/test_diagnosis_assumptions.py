@@ -72,9 +72,11 @@ def _minimal_report_lines(assumptions: list[dict]) -> list[str]:
     d = {"model": {"kernel": "pcc-statics", "actuation": "displacement"}, "verdict": "no-gap", "verdict_reason": "",
          "split": {"how": "", "samples": {}},
          "baseline": {"noise_floor_m": 1e-4, "noise_floor_method": "holds", "noise_floor_samples": 1,
+                      "noise_floor_how": "",
                       "declared_effects": [], "train_rmse_m": 1e-4, "val_rmse_m": 1e-4, "heldout_rmse_m": 1e-4,
                       "gap_ratio": 1.0, "lack_of_fit": {"p_value": 0.5}},
          "effects": [], "residual_rmse_m": 1e-4, "remaining": {"ratio_to_floor": 1.0}, "attainable_gap_closed_pct": 0,
-         "localization": loc, "coverage": {"rating": "good", "problems": [], "not_excited": []}, "candidates": [],
+         "localization": loc, "rig": {"delay_samples": 0.0},
+         "coverage": {"rating": "good", "problems": [], "not_excited": []}, "candidates": [],
          "not_applicable": {}, "assumptions": assumptions}
     return text_report(d).splitlines()

@@ -174,7 +174,8 @@ def test_compression_map_is_the_exact_scaled_arcs():
 
 def test_applicability_by_actuation():
     u = np.zeros((3, 2))
-    assert get_effect("backlash").applicable(ctx_for(u, "tension"))
+    assert get_effect("backlash").applicable(ctx_for(u, "tension")) is None      # a drive's dead band in N
+    assert get_effect("backlash").parameters(ctx_for(u, "tension"))["width"].unit == "N"
     assert get_effect("tendon_elasticity").applicable(ctx_for(u, "tension"))
     assert get_effect("hyperelastic").applicable(ctx_for(u, "displacement"))
     assert get_effect("hyperelastic").applicable(ctx_for(u, "pressure")) is None

@@ -71,7 +71,7 @@ class Fitter:
         em = EffectModel(self.kernel, [], self.ctxs["train"], self.marker_s, self.offsets, np.eye(3), key="reg")
         x = {"stiffness": np.ones(self.kernel.role_sizes()["stiffness_scale"]),
              "tendon_angle": np.zeros(self.kernel.role_sizes().get("tendon_angle", 0)), "reg_rotation": np.zeros(3),
-             "reg_translation": np.zeros(3), "reg_marker_offset": np.zeros(len(self.marker_s))}
+             "reg_translation": np.zeros(3), "reg_marker_offset": np.zeros(len(self.marker_s)), "reg_delay": 0.0}
         Y = em.predict(x).Y
         rows = self.rows["train"]
         seen = self.seen[rows]

@@ -146,7 +146,7 @@ def _loc_tables(loc: dict, title: str) -> str:
                        [[k, f"{v['s_m'] * 1e3:.0f} mm", mm(v["rmse_m"]), v["n"]] for k, v in loc["by_marker"].items()],
                        numeric=(1, 2, 3)))
     bd = loc["by_direction"]
-    rows = [[k, mm(v["rmse_m"]), v["n"]] for k, v in bd.items() if isinstance(v, dict)]
+    rows = [[k, mm(v["rmse_m"]), v["n"]] for k, v in bd.items() if isinstance(v, dict) and "rmse_m" in v]
     parts.append("<div class='grid2'><div>" + table(["motion (from the commands)", "RMSE", "samples"], rows, numeric=(1, 2)))
     if bd.get("matched_pairs"):
         parts.append(f"<p>Loading vs unloading at {bd['matched_pairs']} matched commands: measured "

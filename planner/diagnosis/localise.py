@@ -47,7 +47,24 @@ def by_direction(prep: Prepared, rows: np.ndarray, r: np.ndarray, meas: np.ndarr
         out["hysteresis_model_m"] = float(np.nanmean(pred_gap))
         # residual difference between the branches at matched commands: what the model misses
         out["hysteresis_residual_m"] = float(np.nanmean(np.linalg.norm(r[a] - r[b], axis=-1)))
+        out["band_vs_load"] = band_vs_load(prep, pairs[:, 0], np.nanmean(meas_gap, axis=-1))
     return out
+
+
+def band_vs_load(prep: Prepared, rows: np.ndarray, gap: np.ndarray) -> dict:
+    """The measured loading/unloading gap at matched commands below and above the median command:
+    an additive dead band (backlash, a drive's) keeps its width at every load, a capstan band
+    (tendon_friction) grows with the load (a ratio well above 1)."""
+    load = prep.magnitude[rows]
+    ok = np.isfinite(gap)
+    if ok.sum() < 4:
+        return {}
+    split = float(np.median(load[ok]))
+    low, high = gap[ok & (load <= split)], gap[ok & (load > split)]
+    if not (low.size and high.size):
+        return {}
+    lo, hi = float(np.mean(low)), float(np.mean(high))
+    return {"low_load_m": lo, "high_load_m": hi, "ratio": hi / lo if lo > 0 else None, "split_command": split}
 
 
 def by_mount(prep: Prepared, rows: np.ndarray, r: np.ndarray) -> dict:

@@ -67,6 +67,18 @@ def _effect_entries(fitter, stages, res, floor, tried, verdict) -> list[dict]:
     return out
 
 
+def _rig(prep, stages) -> dict:
+    """The rig's timing, fitted with the registration in every stage (the final one reported)."""
+    dt = np.diff(prep.ctx.t)
+    dt = dt[dt > 0]
+    delay = float(stages[-1].x.get("reg_delay", 0.0))
+    std = stages[-1].ident.get("parameters", {}).get("reg_delay", {}).get("std")
+    return {"delay_samples": delay, "delay_std_samples": std, "nominal_delay_samples": float(stages[0].x.get("reg_delay", 0.0)),
+            "delay_s": delay * float(np.median(dt)) if dt.size else None,
+            "how": "a fractional delay of the command stream (linear interpolation, 0 to 1 sample) fitted with the "
+                   "registration, before any effect"}
+
+
 def assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, declared, kernel, verdict: Verdict,
              localization: dict, remaining_localization: dict | None, seconds: float) -> dict:
     """The crp-diagnosis/1 object from the diagnosis's results (the verdict and the localisations
@@ -79,10 +91,12 @@ def assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, 
     data = {
         "format": "crp-diagnosis/1",
         "baseline": {"heldout_rmse_m": base, "noise_floor_m": fl, "noise_floor_method": floor["method"],
+                     "noise_floor_how": floor["how"], "noise_autocorrelation": floor["candidates"]["holds"]["autocorrelation"],
                      "noise_floor_samples": floor["n"], "gap_ratio": base / fl, "lack_of_fit": verdict.lack_of_fit,
                      "train_rmse_m": rms(res[(0, "train")]), "val_rmse_m": rms(res[(0, "val")]),
                      "params": stages[0].x, "declared_effects": [e.name for e in declared]},
         "localization": localization,
+        "rig": _rig(prep, stages),
         "effects": effects,
         "verdict": verdict.name,
         "residual_rmse_m": final,
@@ -113,7 +127,9 @@ def text_report(d: dict) -> str:
     lines = [f"Sim-to-real diagnosis ({d['model']['kernel']}, {d['model']['actuation']} actuation)",
              "", f"Verdict: {d['verdict'].upper()} - {d['verdict_reason']}", "",
              f"Split: {d['split']['how']} ({d['split']['samples']})",
-             f"Noise floor: {mm(b['noise_floor_m'])} (from {b['noise_floor_method']}, {b['noise_floor_samples']} samples)",
+             f"Noise floor: {mm(b['noise_floor_m'])} (from {b['noise_floor_method']}, {b['noise_floor_samples']} samples: "
+             f"{b['noise_floor_how']})",
+             f"Rig: tracker lag {d['rig']['delay_samples']:.2f} samples behind the commands (fitted with the registration)",
              f"Nominal model (stiffness + registration{', ' + ', '.join(b['declared_effects']) if b['declared_effects'] else ''}): "
              f"train {mm(b['train_rmse_m'])}, validation {mm(b['val_rmse_m'])}, test {mm(b['heldout_rmse_m'])} "
              f"= {b['gap_ratio']:.2f} x floor (lack of fit p = {b['lack_of_fit']['p_value']:.2g})", ""]
@@ -133,10 +149,15 @@ def text_report(d: dict) -> str:
     for name, m in loc["by_marker"].items():
         lines.append(f"  marker {name} (s = {m['s_m'] * 1e3:.0f} mm): {mm(m['rmse_m'])}")
     bd = loc["by_direction"]
-    lines.append("  by motion: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in bd.items() if isinstance(v, dict)))
+    lines.append("  by motion: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in bd.items()
+                                             if isinstance(v, dict) and "rmse_m" in v))
     if bd.get("matched_pairs"):
         lines.append(f"  loading vs unloading at {bd['matched_pairs']} matched commands: measured {mm(bd['hysteresis_measured_m'])}, "
                      f"model {mm(bd['hysteresis_model_m'])}")
+        band = bd.get("band_vs_load") or {}
+        if band.get("ratio") is not None:
+            lines.append(f"  band vs load: {mm(band['low_load_m'])} below, {mm(band['high_load_m'])} above half the "
+                         f"command range (x {band['ratio']:.2f}: constant = additive dead band, growing = capstan)")
     lines.append("  by mount: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in loc["by_mount"].items()))
     lines.append("  by command: " + ", ".join(f"{b_['from']:.2f}-{b_['to']:.2f} {mm(b_['rmse_m'])}" for b_ in loc["by_command"]["bins"]))
     h = loc["over_time"]["holds"]

@@ -10,8 +10,9 @@ of the registration's Jacobian columns).
   fitted), ``tendon_angle`` (optional, ``fit_angles``: the routing angle correction of each tendon;
   off by default: on the OpenCR recordings it lowers the train error but raises the held-out one),
   ``reg_rotation`` (rotation vector about a closed-form Kabsch guess), ``reg_translation``,
-  ``reg_marker_offset`` (each marker's offset along the backbone tangent), then
-  ``<effect>.<param>`` for each effect. A marker at arc length s with offset o is predicted as
+  ``reg_marker_offset`` (each marker's offset along the backbone tangent), ``reg_delay`` (the
+  tracker's lag behind the command stream, 0 to 1 sample: the rig's timing, applied to the
+  commands before any effect), then ``<effect>.<param>`` for each effect. A marker at arc length s with offset o is predicted as
   ``R_reg (p'(s) + R_b(s) (o + d e_z)) + t`` with p' the backbone positions after the output-port
   effects (a linear map over the stations: axial compression), p itself without them. Its
   Jacobian is exact through the kernel and by finite differences through the effects' sequence maps.
@@ -23,10 +24,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from planner.fitting.registration import place_markers, registration_columns, through_registration
+from planner.fitting.registration import fractional_delay, place_markers, registration_columns, through_registration
 from robots.effects.base import Effect, ModelState, SampleContext
 from robots.models.so3 import rotvec_to_matrix
 from solvers.identification import Parameter
+
+
+DELAY_STEP = 1e-4   # samples: forward difference of the delay through the (cheap) input chain
 
 
 class MarkerPredictor:
@@ -97,7 +101,8 @@ class EffectModel:
             out.append(Parameter("tendon_angle", np.zeros(n), -0.5, 0.5, n, "rad"))
         out += [Parameter("reg_rotation", np.zeros(3), -0.6, 0.6, 3, "rad"),
                Parameter("reg_translation", t0, t0 - length, t0 + length, 3, "m"),
-               Parameter("reg_marker_offset", np.zeros(self.M), -0.1 * length, 0.1 * length, self.M, "m")]
+               Parameter("reg_marker_offset", np.zeros(self.M), -0.1 * length, 0.1 * length, self.M, "m"),
+               Parameter("reg_delay", 0.0, 0.0, 1.0, 1, "samples")]
         for e in self.effects:
             for k, spec in self.specs[e.name].items():
                 out.append(Parameter(f"{e.name}.{k}", spec.nominal, spec.lower, spec.upper, 1, spec.unit))
@@ -108,7 +113,7 @@ class EffectModel:
 
     # -- pieces -----------------------------------------------------------------------------
     def _inputs(self, x: dict, state: ModelState) -> np.ndarray:
-        u = self.ctx.u
+        u = fractional_delay(self.ctx.u, float(x.get("reg_delay", 0.0)), self.ctx.starts, self.ctx.rest)
         for e in self.effects:
             if e.has_input():
                 u = e.input(u, self.ctx, self.effect_params(x, e), state)
@@ -200,6 +205,11 @@ class EffectModel:
         if self.fit_angles:
             cols.append(through_kernel(out.dP["tendon_angle"], out.dR["tendon_angle"]))
         cols += registration_columns(body, Rs, x["reg_rotation"], self.R0, Rr, [2])
+        dPu = through_kernel(out.dPu, out.dRu)                        # (N, M, 3, n)
+        xd = dict(x)
+        xd["reg_delay"] = float(x.get("reg_delay", 0.0)) + DELAY_STEP
+        du = (self._inputs(xd, state_used) - u) / DELAY_STEP                # (N, n)
+        cols.append(np.einsum("nmak,nk->nma", dPu, du)[..., None])
         for e in self.effects:
             names = list(self.specs[e.name])
             Je = np.zeros((N, M, 3, len(names)))
@@ -216,7 +226,6 @@ class EffectModel:
                     Je += dKr[..., :1] * dval.reshape(1, 1, 1, -1)
             # input and output ports: finite differences of the (cheap) sequence maps
             if e.has_input() or e.has_output():
-                dPu = through_kernel(out.dPu, out.dRu)                # (N, M, 3, n)
                 for c, name in enumerate(names):
                     spec = self.specs[e.name][name]
                     h = 1e-6 * (spec.upper - spec.lower)

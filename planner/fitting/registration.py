@@ -65,3 +65,15 @@ def registration_columns(body: np.ndarray, R: np.ndarray, w: np.ndarray, R0: np.
                 Jd[:, j, :, j * len(axes) + q] = frame[:, j, :, a]
         cols.append(Jd)
     return cols
+
+
+def fractional_delay(u: np.ndarray, delay: float, starts: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """The commands a tracker lagging by ``delay`` samples (0 to 1) pairs with each measurement: the
+    pose of (1 - delay) u_k + delay u_(k-1) (linear interpolation along each trial, which starts
+    from ``rest``). Fitted with the registration, a rig's timing misalignment is not taken for a
+    slow response (creep)."""
+    if delay == 0.0:
+        return u
+    prev = np.vstack([u[:1], u[:-1]])
+    prev[np.asarray(starts, dtype=int)] = rest
+    return (1.0 - delay) * u + delay * prev
