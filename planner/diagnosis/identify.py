@@ -52,6 +52,7 @@ class Trial:
     reason: str = ""
     stage: Stage | None = None
     params: dict = field(default_factory=dict)
+    ambiguous_with: list[str] = field(default_factory=list)
 
     def summary(self) -> dict:
         out = {"name": self.name, "round": self.round, "screen_gain_m2": self.screen_gain,
@@ -59,7 +60,15 @@ class Trial:
         if np.isfinite(self.val_mse_after):
             out.update({"val_rmse_before_m": math.sqrt(self.val_mse_before), "val_rmse_after_m": math.sqrt(self.val_mse_after),
                         "consistency": self.consistency, "identifiable": self.identifiable, "params": self.params})
+        if self.ambiguous_with:
+            out["ambiguous_with"] = list(self.ambiguous_with)
         return out
+
+
+def ambiguous_with(best_residual: np.ndarray, rivals: list[tuple[str, np.ndarray]], trial_idx: np.ndarray) -> list[str]:
+    """The rivals the accepted candidate does not beat consistently on validation (its MSE lower in
+    fewer than CONSISTENCY of the bootstrap resamples of trials): they explain the data as well."""
+    return [name for name, r in rivals if _consistency(r, best_residual, trial_idx) < CONSISTENCY]
 
 
 def _mse(r: np.ndarray) -> float:
@@ -228,9 +237,13 @@ def greedy(fitter: Fitter, nominal: Stage, candidates: list[Effect], floor: floa
         best.accepted = True
         best.reason = (f"accepted: validation RMSE {math.sqrt(best.val_mse_before) * 1e3:.3g} -> "
                        f"{math.sqrt(best.val_mse_after) * 1e3:.3g} mm")
+        best.ambiguous_with = ambiguous_with(best._residual_val,  # type: ignore[attr-defined]
+                                             [(t.name, t._residual_val) for t in passing if t is not best],  # type: ignore[attr-defined]
+                                             val_trials)
         for t in passing:
             if t is not best:
-                t.reason = "passes, but another candidate explained more this round"
+                t.reason = ("passes, and explains the validation data as well (within the bootstrap spread)"
+                            if t.name in best.ambiguous_with else "passes, but another candidate explained more this round")
         strong = {t.name for t in passing if t is not best}
         current = best.stage
         r_cur = best._residual_val  # type: ignore[attr-defined]

@@ -63,8 +63,29 @@ def _effect_entries(fitter, stages, res, floor, tried, verdict) -> list[dict]:
             "confidence": ("not confirmed on the test trials" if after >= before else
                            "confident" if verdict == "explained" else "tentative"),
             "summary": e.summary,
+            "ambiguous_with": trial.ambiguous_with if trial else [],
+            "separating_experiment": separating_experiment([e.name] + (trial.ambiguous_with if trial else [])),
         })
     return out
+
+
+#: experiments that tell two effects apart (either order); a pair not listed gets the generic advice
+SEPARATE = {frozenset(("backlash", "tendon_friction")): "minor loops at two load levels (a dead band keeps its "
+                                                        "width, a capstan band grows with the load)",
+            frozenset(("creep", "backlash")): "long holds after reversals (creep keeps drifting, play does not)",
+            frozenset(("creep", "tendon_friction")): "long holds after reversals (creep keeps drifting, friction sticks)",
+            frozenset(("tendon_elasticity", "axial_compression")): "a marker at each section end under common-mode "
+                                                                    "pulls (compression shortens, stretch bends less)",
+            frozenset(("gravity", "calibration_offset")): "a second mount (gravity turns with it, zero offsets do not)"}
+
+
+def separating_experiment(names: list[str]) -> str | None:
+    """Which experiment would separate an ambiguity set (None for a single name)."""
+    if len(names) < 2:
+        return None
+    advice = [SEPARATE.get(frozenset((names[0], other))) for other in names[1:]]
+    return "; ".join(a or f"a protocol that excites {names[0]} but not {other} (see the coverage table)"
+                     for a, other in zip(advice, names[1:]))
 
 
 def _rig(prep, stages) -> dict:
@@ -100,7 +121,10 @@ def assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, 
         "effects": effects,
         "verdict": verdict.name,
         "residual_rmse_m": final,
-        "verdict_reason": verdict.reason,
+        "verdict_reason": verdict.reason + "".join(
+            f"; {e['name']} or {' or '.join(e['ambiguous_with'])} explain the validation data equally well"
+            for e in effects if e["ambiguous_with"]),
+        "ambiguous": [[e["name"]] + e["ambiguous_with"] for e in effects if e["ambiguous_with"]],
         "attainable_gap_closed_pct": 100.0 * (base - final) / attainable if attainable > 0 else 0.0,
         "remaining": {"rmse_m": final, "ratio_to_floor": final / fl, "localization": remaining_localization},
         "coverage": verdict.coverage,
@@ -142,6 +166,9 @@ def text_report(d: dict) -> str:
         lines.append(f"  + {e['name']} ({ps}): {mm(e['heldout_rmse_before_m'])} -> {mm(e['heldout_rmse_after_m'])} "
                      f"(shrink {e['shrink_pct']:.0f} %, {e['attainable_gap_closed_pct']:.0f} % of the attainable gap), "
                      f"{e['confidence']}")
+        if e.get("ambiguous_with"):
+            lines.append(f"    ambiguous with {', '.join(e['ambiguous_with'])} (within the bootstrap spread on "
+                         f"validation); to separate them: {e['separating_experiment']}")
     lines.append(f"Remaining: {mm(d['residual_rmse_m'])} = {d['remaining']['ratio_to_floor']:.2f} x floor; "
                  f"{d['attainable_gap_closed_pct']:.0f} % of the attainable gap closed")
     loc = d["localization"]
