@@ -110,3 +110,14 @@ def test_weak_protocol_is_judged_from_the_signature():
     hidden = _row(["creep"], [], protocol="weak", signature_m=1e-5, coverage="poor")
     hidden_unsaid = _row(["creep"], [], protocol="weak", signature_m=1e-5, coverage="good")
     assert suite.statistics([shown, hidden, hidden_unsaid])["weak_disagreements"] == 2
+
+
+def test_a_held_command_gives_a_still_robot(tmp_path, monkeypatch):
+    """The rod is solved at every bend of the drive output: no interpolation error at the knots."""
+    hold = [t for t in I.protocol() if t[1] == "hold"][0]
+    monkeypatch.setattr(I, "protocol", lambda: [hold])
+    ds = read_dataset(I.simulate(I.Case("h", (), "displacement", seed=3, noise=0.0), tmp_path / "rec"))
+    held = np.all(ds.act == ds.act[len(ds.act) // 2], axis=1)
+    held[1:] &= held[:-1]                          # the first held sample still sees the ramp (tracker lag)
+    assert held.sum() > 20
+    assert np.nanmax(np.nanstd(ds.markers["tip"][held], axis=0)) < 2e-5

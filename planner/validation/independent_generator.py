@@ -4,9 +4,10 @@ Mechanics: the product's Cosserat rod (``get_model("cosserat", robot, actuation=
 shear, extension, rod and disk weight, point loads), not the constant-curvature ``pcc-statics``
 kernel the diagnosis fits. Cosserat rather than PyElastica because it is a static solve of the
 same rod that warm-starts along the command stream (about 13 ms a solve here); rather than the PRB
-chain because it has axial compression. To keep a recording at seconds, the rod is solved at every
-``STRIDE``-th sample of a smooth command stream and the markers are interpolated in between (the
-memory effects run on every sample). Displacement actuation is the same rod driven through a tendon
+chain because it has axial compression. To keep a recording cheap, the rod is solved at every
+sample where the drive output bends and at every ``STRIDE``-th sample along straight command ramps,
+the markers interpolated in between (the memory effects run on every sample); 10-60 s a recording
+on two shared cores, most of it in the displacement-mode tendon fixed point. Displacement actuation is the same rod driven through a tendon
 spring: the tensions solve ``q = path shortening(T_distal) + stretch(T_drive)`` by a fixed point.
 
 Effects, in forms the library (``robots/effects``) does not use; every one that exists in both
@@ -52,8 +53,9 @@ EFFECTS = disk.EFFECTS
 OUTSIDE = ("tether", "drift")
 TENSION_EFFECTS = tuple(e for e in EFFECTS if e != "tendon_elasticity")   # a tension drive has no stretch
 DT = 0.25                    # s, sample interval
-STRIDE = 4                   # rod solves every STRIDE samples; markers interpolated between
+STRIDE = 4                   # rod solves every STRIDE samples along straight ramps; markers interpolated
 T_MAX = 55.0                 # N, below the description's max_tension
+TENDON_TOL = 2e-8            # m, tendon fixed point: the tip moves ~100 x a tendon error (0.002 mm)
 NOISE = 1.5e-4               # m, marginal marker noise per axis
 MOUNTS = disk.MOUNTS
 TETHER_ANCHOR = np.array([0.03, 0.0, 0.19])   # m, base frame: where the out-of-library cord is tied
@@ -284,11 +286,13 @@ def _drive(case: Case, truth: Truth, u: np.ndarray, t: np.ndarray) -> np.ndarray
 
 def _trial_markers(case: Case, truth: Truth, rod: Rod, x: np.ndarray, g: np.ndarray, offsets) -> np.ndarray:
     """Marker positions (K, 2, 3) of one trial from the drive output ``x`` (every sample); the rod
-    is solved every STRIDE samples and the markers interpolated in between."""
+    is solved where the drive output bends (knots, circles, play) and every STRIDE samples along
+    straight stretches, the markers interpolated in between (a constant command is exact)."""
     tension = case.actuation == "tension"
     k_eff = np.ones(6) if tension else 0.5 * truth.k_tendon            # tension-like stream for friction
     F = dahl(np.maximum(x, 0.0) * k_eff, truth.mu, 0.05) if truth.mu else np.zeros_like(x)
-    solve_at = sorted(set(range(0, len(x), STRIDE)) | {len(x) - 1})
+    bends = np.flatnonzero(np.any(np.abs(np.diff(x, 2, axis=0)) > 1e-6 * np.max(np.abs(x) + 1e-12), axis=1)) + 1
+    solve_at = sorted(set(range(0, len(x), STRIDE)) | {len(x) - 1} | set(bends.tolist()))
     T_in, tip = np.zeros(6), np.zeros(3)
     chain = np.zeros((len(truth.creep), 6))                           # Maxwell-chain states (N)
     P = np.zeros((len(solve_at), 2, 3))
@@ -300,12 +304,12 @@ def _trial_markers(case: Case, truth: Truth, rod: Rod, x: np.ndarray, g: np.ndar
             T_in = np.maximum(x[k], 0.0)
             shape = rod.solve(T_in - F[k] + creep, g, pull)
         else:
-            for _ in range(8):                                    # q = path(T_distal) + stretch(T_drive)
+            for _ in range(12):                                   # q = path(T_distal) + stretch(T_drive)
                 shape = rod.solve(T_in - F[k] + creep, g, pull)
                 r = x[k] - np.asarray(shape.info["tendon_displacements"]) - \
                     hardening_stretch(T_in, truth.k_tendon, truth.x_h)
                 on = (T_in > 0) | (r > 0)                         # a slack tendon stays slack
-                if not on.any() or np.max(np.abs(r[on])) < 3e-6:
+                if not on.any() or np.max(np.abs(r[on])) < TENDON_TOL:
                     break
                 T_in[on] = np.clip(T_in[on] + np.linalg.solve(J[np.ix_(on, on)], r[on]), 0.0, T_MAX)
         if truth.creep:
