@@ -42,7 +42,7 @@ figcaption{font-size:.85rem;color:#5b6670;margin-top:.3rem;text-align:left}
 .warn{background:#fff4e0;border-left:4px solid #b06a00;padding:.4rem .8rem;margin:.5rem 0}
 nav a{margin-right:1rem}details{margin:.4rem 0}code{background:#f3f5f7;padding:0 .2rem;border-radius:.2rem}
 footer{margin-top:2rem;font-size:.8rem;color:#5b6670}
-"""
+"""  # noqa: E501
 
 CAPTIONS = {
     "before_after.png": "Held-out (test-trial) RMSE of the nominal model and after each accepted effect, against the "
@@ -96,7 +96,8 @@ def table(headers: Iterable[str], rows: Iterable[Iterable[Any]], numeric: Iterab
 def figure(png: bytes, name: str, caption: str) -> str:
     data = base64.b64encode(png).decode("ascii")
     return (f"<figure id='fig-{_e(Path(name).stem)}'><img src='data:image/png;base64,{data}' alt='{_e(caption)}'>"
-            f"<figcaption><b>{_e(Path(name).stem.replace('_', ' ').capitalize())}.</b> {_e(caption)}</figcaption></figure>")
+            f"<figcaption><b>{_e(Path(name).stem.replace('_', ' ').capitalize())}.</b> {_e(caption)}"
+            f"</figcaption></figure>")
 
 
 def _params(params: dict, units: dict | None = None, std: dict | None = None) -> str:
@@ -147,7 +148,8 @@ def _loc_tables(loc: dict, title: str) -> str:
                        numeric=(1, 2, 3)))
     bd = loc["by_direction"]
     rows = [[k, mm(v["rmse_m"]), v["n"]] for k, v in bd.items() if isinstance(v, dict) and "rmse_m" in v]
-    parts.append("<div class='grid2'><div>" + table(["motion (from the commands)", "RMSE", "samples"], rows, numeric=(1, 2)))
+    parts.append("<div class='grid2'><div>"
+                 + table(["motion (from the commands)", "RMSE", "samples"], rows, numeric=(1, 2)))
     if bd.get("matched_pairs"):
         parts.append(f"<p>Loading vs unloading at {bd['matched_pairs']} matched commands: measured "
                      f"{_e(mm(bd.get('hysteresis_measured_m')))} apart, the model "
@@ -158,7 +160,8 @@ def _loc_tables(loc: dict, title: str) -> str:
     cmd = loc.get("by_command", {}).get("bins", [])
     if cmd:
         parts.append(table([f"command magnitude ({loc['by_command'].get('unit', '')})", "RMSE", "samples"],
-                           [[f"{b['from']:.2f} – {b['to']:.2f}", mm(b["rmse_m"]), b["n"]] for b in cmd], numeric=(1, 2)))
+                           [[f"{b['from']:.2f} – {b['to']:.2f}", mm(b["rmse_m"]), b["n"]] for b in cmd],
+                           numeric=(1, 2)))
     ot = loc.get("over_time", {})
     if ot.get("bins"):
         rows = [[f"{b['t0_s']:.0f} – {b['t1_s']:.0f} s", mm(b["rmse_m"]), b["n"]] for b in ot["bins"]]
@@ -204,12 +207,16 @@ def _candidates(d: dict) -> str:
 def _assumptions(d: dict) -> str:
     b, cov = d["baseline"], d["coverage"]
     lof = b["lack_of_fit"]
-    rows = [["noise floor", f"{mm(b['noise_floor_m'])} from {b['noise_floor_method']} ({b['noise_floor_samples']} samples)"],
+    rows = [["noise floor",
+             f"{mm(b['noise_floor_m'])} from {b['noise_floor_method']} ({b['noise_floor_samples']} samples)"],
             ["lack-of-fit test", f"test MSE / noise variance = {lof.get('ratio', float('nan')):.3g}, p = "
-                                 f"{lof.get('p_value', float('nan')):.2g} ({'significant' if lof.get('significant') else 'not significant'})"],
+                                 f"{lof.get('p_value', float('nan')):.2g} "
+                                 f"({'significant' if lof.get('significant') else 'not significant'})"],
             ["nominal model", f"{d['model']['kernel']} with stiffness and registration fitted"
-                              + (f", declared effects: {', '.join(b['declared_effects'])}" if b["declared_effects"] else "")],
-            ["nominal fit", f"train {mm(b['train_rmse_m'])}, validation {mm(b['val_rmse_m'])}, test {mm(b['heldout_rmse_m'])}"]]
+                              + (f", declared effects: {', '.join(b['declared_effects'])}"
+                                 if b["declared_effects"] else "")],
+            ["nominal fit",
+             f"train {mm(b['train_rmse_m'])}, validation {mm(b['val_rmse_m'])}, test {mm(b['heldout_rmse_m'])}"]]
     rows += [[a["what"], f"{a['why']}; if wrong: {a['changes']}"] for a in d.get("assumptions", [])]
     out = "<h2 id='assumptions'>Assumptions and coverage</h2>" + table(["", ""], rows)
     out += "".join(f"<div class='warn'>{_e(w)}</div>" for w in d.get("warnings", []))
@@ -262,12 +269,14 @@ def render(d: dict, images: dict[str, bytes] | None = None, json_name: str = "di
 
     title = f"Sim-to-real diagnosis: {d['model']['kernel']}, {d['model']['actuation']} actuation"
     nav = "".join(f"<a href='#{a}'>{_e(t)}</a>" for a, t in (("effects", "effects"), ("localization", "where"),
-                                                               ("candidates", "candidates"), ("assumptions", "assumptions"),
+                                                               ("candidates", "candidates"),
+                                                               ("assumptions", "assumptions"),
                                                                ("split", "split"), ("files", "files")))
     body = [f"<h1>{_e(title)}</h1><p class='sub'>{_e(d.get('format', ''))} &middot; <a href='{_e(json_name)}'>"
             f"{_e(json_name)}</a> &middot; <a href='{_e(text_name)}'>{_e(text_name)}</a></p><nav>{nav}</nav>",
             _verdict(d), fig("before_after.png"), _effects(d),
-            "<h2 id='localization'>Where the gap lies</h2>", _loc_tables(d["localization"], "Nominal model, held-out trials"),
+            "<h2 id='localization'>Where the gap lies</h2>",
+            _loc_tables(d["localization"], "Nominal model, held-out trials"),
             "<div class='grid2'>" + fig("residual_vs_arclength.png") + fig("by_direction.png") + "</div>",
             fig("workspace_map.png")]
     remaining = d.get("remaining", {}).get("localization")

@@ -58,7 +58,8 @@ class Trial:
         out = {"name": self.name, "round": self.round, "screen_gain_m2": self.screen_gain,
                "accepted": self.accepted, "reason": self.reason}
         if np.isfinite(self.val_mse_after):
-            out.update({"val_rmse_before_m": math.sqrt(self.val_mse_before), "val_rmse_after_m": math.sqrt(self.val_mse_after),
+            out.update({"val_rmse_before_m": math.sqrt(self.val_mse_before),
+                        "val_rmse_after_m": math.sqrt(self.val_mse_after),
                         "consistency": self.consistency, "identifiable": self.identifiable, "params": self.params})
         if self.ambiguous_with:
             out["ambiguous_with"] = list(self.ambiguous_with)
@@ -109,7 +110,8 @@ def screen(fitter: Fitter, stage: Stage, effect: Effect) -> tuple[float, dict]:
 
         def gain(cols: slice | np.ndarray) -> tuple[float, np.ndarray]:
             A = J[:, cols] / scale[cols]
-            sol = lsq_linear(A, -r, bounds=(lo[cols] * scale[cols], hi[cols] * scale[cols]), method="bvls" if A.shape[1] < 60 else "trf")
+            sol = lsq_linear(A, -r, bounds=(lo[cols] * scale[cols], hi[cols] * scale[cols]),
+                             method="bvls" if A.shape[1] < 60 else "trf")
             return float(r @ r - np.sum((r + A @ sol.x) ** 2)), sol.x / scale[cols]
 
         base_gain, _ = gain(np.arange(ncur))
@@ -177,8 +179,9 @@ def greedy(fitter: Fitter, nominal: Stage, candidates: list[Effect], floor: floa
             break
         if mse_cur <= (GAP_RATIO ** 2) * F:
             for e in remaining:
-                tried.append(Trial(e.name, rnd, reason=f"not tried: validation RMSE {math.sqrt(mse_cur) * 1e3:.3g} mm is "
-                                                       f"within {GAP_RATIO} x the noise floor"))
+                tried.append(Trial(e.name, rnd,
+                                   reason=f"not tried: validation RMSE {math.sqrt(mse_cur) * 1e3:.3g} mm is "
+                                          f"within {GAP_RATIO} x the noise floor"))
             break
         scored = []
         for e in remaining:
@@ -219,7 +222,8 @@ def greedy(fitter: Fitter, nominal: Stage, candidates: list[Effect], floor: floa
             elif D < MIN_FLOOR_SHARE * F:
                 tr.reason = f"improvement below {MIN_FLOOR_SHARE} of the noise variance"
             elif tr.consistency < CONSISTENCY:
-                tr.reason = f"improvement not consistent over validation trials ({100 * tr.consistency:.0f} % of resamples)"
+                tr.reason = (f"improvement not consistent over validation trials "
+                             f"({100 * tr.consistency:.0f} % of resamples)")
             elif not tr.identifiable:
                 tr.reason = why
             else:
@@ -243,7 +247,8 @@ def greedy(fitter: Fitter, nominal: Stage, candidates: list[Effect], floor: floa
         for t in passing:
             if t is not best:
                 t.reason = ("passes, and explains the validation data as well (within the bootstrap spread)"
-                            if t.name in best.ambiguous_with else "passes, but another candidate explained more this round")
+                            if t.name in best.ambiguous_with
+                            else "passes, but another candidate explained more this round")
         strong = {t.name for t in passing if t is not best}
         current = best.stage
         r_cur = best._residual_val  # type: ignore[attr-defined]

@@ -128,7 +128,8 @@ def noise_floor(prep: Prepared, residuals: np.ndarray | None = None, rows: np.nd
     elif np.isfinite(r) and nr >= 20:
         method, value, n = "replicates", r, nr
     elif "residual_roughness" in cands and np.isfinite(cands["residual_roughness"]["value_m"]):
-        method, value, n = "residual_roughness", cands["residual_roughness"]["value_m"], cands["residual_roughness"]["n"]
+        method, value, n = ("residual_roughness", cands["residual_roughness"]["value_m"],
+                            cands["residual_roughness"]["n"])
     else:
         method, value, n = "none", float("nan"), 0
     clean = {k: {**v, "value_m": (None if not np.isfinite(v["value_m"]) else v["value_m"])} for k, v in cands.items()}

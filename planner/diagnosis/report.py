@@ -73,7 +73,8 @@ def _effect_entries(fitter, stages, res, floor, tried, verdict) -> list[dict]:
 SEPARATE = {frozenset(("backlash", "tendon_friction")): "minor loops at two load levels (a dead band keeps its "
                                                         "width, a capstan band grows with the load)",
             frozenset(("creep", "backlash")): "long holds after reversals (creep keeps drifting, play does not)",
-            frozenset(("creep", "tendon_friction")): "long holds after reversals (creep keeps drifting, friction sticks)",
+            frozenset(("creep", "tendon_friction")): "long holds after reversals (creep keeps drifting, "
+                                                     "friction sticks)",
             frozenset(("tendon_elasticity", "axial_compression")): "a marker at each section end under common-mode "
                                                                     "pulls (compression shortens, stretch bends less)",
             frozenset(("gravity", "calibration_offset")): "a second mount (gravity turns with it, zero offsets do not)"}
@@ -94,7 +95,8 @@ def _rig(prep, stages) -> dict:
     dt = dt[dt > 0]
     delay = float(stages[-1].x.get("reg_delay", 0.0))
     std = stages[-1].ident.get("parameters", {}).get("reg_delay", {}).get("std")
-    return {"delay_samples": delay, "delay_std_samples": std, "nominal_delay_samples": float(stages[0].x.get("reg_delay", 0.0)),
+    return {"delay_samples": delay, "delay_std_samples": std,
+            "nominal_delay_samples": float(stages[0].x.get("reg_delay", 0.0)),
             "delay_s": delay * float(np.median(dt)) if dt.size else None,
             "how": "a fractional delay of the command stream (linear interpolation, 0 to 1 sample) fitted with the "
                    "registration, before any effect"}
@@ -112,7 +114,8 @@ def assemble(prep, fitter, stages, tried, res, floor, how, assignment, skipped, 
     data = {
         "format": "crp-diagnosis/1",
         "baseline": {"heldout_rmse_m": base, "noise_floor_m": fl, "noise_floor_method": floor["method"],
-                     "noise_floor_how": floor["how"], "noise_autocorrelation": floor["candidates"]["holds"]["autocorrelation"],
+                     "noise_floor_how": floor["how"],
+                     "noise_autocorrelation": floor["candidates"]["holds"]["autocorrelation"],
                      "noise_floor_samples": floor["n"], "gap_ratio": base / fl, "lack_of_fit": verdict.lack_of_fit,
                      "train_rmse_m": rms(res[(0, "train")]), "val_rmse_m": rms(res[(0, "val")]),
                      "params": stages[0].x, "declared_effects": [e.name for e in declared]},
@@ -151,10 +154,13 @@ def text_report(d: dict) -> str:
     lines = [f"Sim-to-real diagnosis ({d['model']['kernel']}, {d['model']['actuation']} actuation)",
              "", f"Verdict: {d['verdict'].upper()} - {d['verdict_reason']}", "",
              f"Split: {d['split']['how']} ({d['split']['samples']})",
-             f"Noise floor: {mm(b['noise_floor_m'])} (from {b['noise_floor_method']}, {b['noise_floor_samples']} samples: "
+             f"Noise floor: {mm(b['noise_floor_m'])} (from {b['noise_floor_method']}, "
+             f"{b['noise_floor_samples']} samples: "
              f"{b['noise_floor_how']})",
-             f"Rig: tracker lag {d['rig']['delay_samples']:.2f} samples behind the commands (fitted with the registration)",
-             f"Nominal model (stiffness + registration{', ' + ', '.join(b['declared_effects']) if b['declared_effects'] else ''}): "
+             f"Rig: tracker lag {d['rig']['delay_samples']:.2f} samples behind the commands "
+             f"(fitted with the registration)",
+             f"Nominal model (stiffness + registration"
+             f"{', ' + ', '.join(b['declared_effects']) if b['declared_effects'] else ''}): "
              f"train {mm(b['train_rmse_m'])}, validation {mm(b['val_rmse_m'])}, test {mm(b['heldout_rmse_m'])} "
              f"= {b['gap_ratio']:.2f} x floor (lack of fit p = {b['lack_of_fit']['p_value']:.2g})", ""]
     lines.append("Effects accepted (gap on the untouched test trials):")
@@ -179,21 +185,25 @@ def text_report(d: dict) -> str:
     lines.append("  by motion: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in bd.items()
                                              if isinstance(v, dict) and "rmse_m" in v))
     if bd.get("matched_pairs"):
-        lines.append(f"  loading vs unloading at {bd['matched_pairs']} matched commands: measured {mm(bd['hysteresis_measured_m'])}, "
+        lines.append(f"  loading vs unloading at {bd['matched_pairs']} matched commands: "
+                     f"measured {mm(bd['hysteresis_measured_m'])}, "
                      f"model {mm(bd['hysteresis_model_m'])}")
         band = bd.get("band_vs_load") or {}
         if band.get("ratio") is not None:
             lines.append(f"  band vs load: {mm(band['low_load_m'])} below, {mm(band['high_load_m'])} above half the "
                          f"command range (x {band['ratio']:.2f}: constant = additive dead band, growing = capstan)")
     lines.append("  by mount: " + ", ".join(f"{k} {mm(v['rmse_m'])}" for k, v in loc["by_mount"].items()))
-    lines.append("  by command: " + ", ".join(f"{b_['from']:.2f}-{b_['to']:.2f} {mm(b_['rmse_m'])}" for b_ in loc["by_command"]["bins"]))
+    lines.append("  by command: " + ", ".join(f"{b_['from']:.2f}-{b_['to']:.2f} {mm(b_['rmse_m'])}"
+                                              for b_ in loc["by_command"]["bins"]))
     h = loc["over_time"]["holds"]
     if h.get("count"):
-        lines.append(f"  holds: {h['count']}, measured drift {mm(h['drift_measured_m'])}, residual drift {mm(h['drift_residual_m'])}")
+        lines.append(f"  holds: {h['count']}, measured drift {mm(h['drift_measured_m'])}, "
+                     f"residual drift {mm(h['drift_residual_m'])}")
     lines.append(f"  rigid transform removes {100 * (loc['rigid_share'] or 0):.0f} % of the held-out MSE")
     for key, v in loc.get("parameter_drift", {}).items():
         if "max_relative_change" in v:
-            lines.append(f"  stiffness refitted by {key}: {100 * v['max_relative_change']:.0f} % apart (z = {v['z']:.1f})"
+            lines.append(f"  stiffness refitted by {key}: {100 * v['max_relative_change']:.0f} % apart "
+                         f"(z = {v['z']:.1f})"
                          f"{' <- drifts' if v['drifts'] else ''}")
     for w in d.get("warnings", []):
         lines.append(f"Warning: {w}")
@@ -233,8 +243,10 @@ def plots(diag, out: Path) -> list[str]:
     # 1. residual vs arc length
     fig, ax = plt.subplots(figsize=(5, 3.5))
     s = [m.s * 1e3 for m in markers]
-    ax.plot(s, [np.sqrt(np.nanmean(np.sum(r0[:, j] ** 2, -1))) * 1e3 for j in range(len(markers))], "o-", label="nominal")
-    ax.plot(s, [np.sqrt(np.nanmean(np.sum(rf[:, j] ** 2, -1))) * 1e3 for j in range(len(markers))], "s-", label="with effects")
+    ax.plot(s, [np.sqrt(np.nanmean(np.sum(r0[:, j] ** 2, -1))) * 1e3 for j in range(len(markers))], "o-",
+            label="nominal")
+    ax.plot(s, [np.sqrt(np.nanmean(np.sum(rf[:, j] ** 2, -1))) * 1e3 for j in range(len(markers))], "s-",
+            label="with effects")
     ax.axhline(fl * 1e3, color="k", ls=":", label="noise floor")
     ax.set_xlabel("marker arc length s (mm)")
     ax.set_ylabel("held-out RMSE (mm)")

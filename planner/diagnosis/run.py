@@ -99,7 +99,8 @@ def diagnose(data: str | Path | Dataset, robot: str | None = None, model: str | 
         warnings.append("no holds or replicate commands: the noise floor is the roughness of the nominal fit's "
                         "residuals along each trial (an upper bound when the model error varies quickly)")
     if not np.isfinite(fl) or fl <= 0:
-        raise DatasetError("cannot estimate a noise floor: no holds, no replicate commands and too few samples per trial")
+        raise DatasetError("cannot estimate a noise floor: no holds, no replicate commands "
+                           "and too few samples per trial")
     stages, tried = greedy(fitter, nominal, candidates, fl,
                            progress=lambda k, note="": progress.update(k, note))
     progress.close()

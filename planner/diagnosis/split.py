@@ -14,7 +14,6 @@ import hashlib
 import numpy as np
 
 from planner.datasets.format import DatasetError
-
 from planner.diagnosis.context import Prepared
 
 

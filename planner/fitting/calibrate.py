@@ -289,7 +289,8 @@ class TrainFit:
         specs = self.specs
         out = dict(self.base_params)
         out.update({k: np.asarray(v, dtype=float) for k, v in p.items() if k in specs})
-        return {k: (float(np.asarray(v).reshape(-1)[0]) if specs[k].size == 1 else np.asarray(v)) for k, v in out.items()}
+        return {k: (float(np.asarray(v).reshape(-1)[0]) if specs[k].size == 1 else np.asarray(v))
+                for k, v in out.items()}
 
     def registration(self, p: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rotation, translation and the (M, 3) marker offset corrections of ``p``."""
@@ -353,7 +354,8 @@ def calibrate(ds: Dataset, robot, model_name: str = "pcc-statics", options: Cali
     t_start = time.perf_counter()
     model = model or model_for(robot, model_name, **(options.model_options or {}))
     if model.actuation != ds.meta.actuation:
-        raise DatasetError(f"dataset actuation is {ds.meta.actuation!r} but model '{model_name}' takes {model.actuation!r}")
+        raise DatasetError(f"dataset actuation is {ds.meta.actuation!r} but model '{model_name}' "
+                           f"takes {model.actuation!r}")
     if ds.n_actuators != model.n_actuators:
         raise DatasetError(f"dataset has {ds.n_actuators} actuation columns but model '{model_name}' of robot "
                            f"'{robot.name}' has {model.n_actuators} actuators")

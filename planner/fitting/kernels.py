@@ -54,7 +54,8 @@ class PccKernel:
     name = "pcc-statics"
     fast = True
 
-    def __init__(self, robot, actuation: str, stations: list[float], model=None, max_piece: float | None = None) -> None:
+    def __init__(self, robot, actuation: str, stations: list[float], model=None,
+                 max_piece: float | None = None) -> None:
         from robots.models import get_model
 
         if actuation not in ("displacement", "tension"):
@@ -106,7 +107,8 @@ class PccKernel:
         stiff = np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))[self.piece_of]
         angle = np.zeros(self.n_solver)
         angle[:self.n] = np.broadcast_to(np.asarray(values.get("tendon_angle", 0.0), float), (self.n,))
-        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n_solver), "tendon_angle_offset": angle,
+        params = {"bending_stiffness_scale": stiff, "zero_offset": np.zeros(self.n_solver),
+                  "tendon_angle_offset": angle,
                   "pretension": np.zeros(mp) if self.actuation == "tension" else
                   np.broadcast_to(self.model.parameters()["pretension"].nominal, (mp,))}
         if self.n_solver > self.n:                                       # virtual tendons: idle
@@ -224,7 +226,8 @@ class GenericKernel:
 
     def tendon_stiffness(self, values: dict) -> np.ndarray:
         if self.has_tendon_k:
-            k0 = np.broadcast_to(np.asarray(self.specs["tendon_stiffness"].nominal, float), (self.specs["tendon_stiffness"].size,))
+            k0 = np.broadcast_to(np.asarray(self.specs["tendon_stiffness"].nominal, float),
+                                 (self.specs["tendon_stiffness"].size,))
             k = series_stiffness(k0, float(values.get("tendon_compliance", 0.0)))
             return np.broadcast_to(k, (self.n,)) if k.size in (1, self.n) else np.full(self.n, float(k.mean()))
         return np.full(self.n, np.inf)
@@ -233,7 +236,8 @@ class GenericKernel:
         out = {}
         if self.stiff_name:
             nom = np.broadcast_to(np.asarray(self.specs[self.stiff_name].nominal, float), (self.m,))
-            out[self.stiff_name] = nom * np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))
+            out[self.stiff_name] = nom * np.broadcast_to(np.asarray(values.get("stiffness_scale", 1.0), float),
+                                                         (self.m,))
             if self.m == 1:
                 out[self.stiff_name] = float(out[self.stiff_name][0])
         if self.has_tendon_k and "tendon_compliance" in values:

@@ -153,7 +153,8 @@ def error_table(errors: dict) -> str:
     for split, e in errors.items():
         if not e.get("n"):
             continue
-        lines.append(f"{split:6s} n={e['n']:5d}  mean {e['mean_mm']:6.2f} mm ({e['mean_pct']:.2f} %)  rms {e['rms_mm']:6.2f}"
+        lines.append(f"{split:6s} n={e['n']:5d}  mean {e['mean_mm']:6.2f} mm ({e['mean_pct']:.2f} %)  "
+                     f"rms {e['rms_mm']:6.2f}"
                      f"  p95 {e['p95_mm']:6.2f}  max {e['max_mm']:6.2f} mm")
         for pat, s in e.get("by_pattern", {}).items():
             if s.get("n"):

@@ -16,7 +16,7 @@ of the registration's Jacobian columns).
   ``R_reg (p'(s) + R_b(s) (o + d e_z)) + t`` with p' the backbone positions after the output-port
   effects (a linear map over the stations: axial compression), p itself without them. Its
   Jacobian is exact through the kernel and by finite differences through the effects' sequence maps.
-"""
+"""  # noqa: E501
 
 from __future__ import annotations
 
@@ -28,7 +28,6 @@ from planner.fitting.registration import fractional_delay, place_markers, regist
 from robots.effects.base import Effect, ModelState, SampleContext
 from robots.models.so3 import rotvec_to_matrix
 from solvers.identification import Parameter
-
 
 DELAY_STEP = 1e-4   # samples: forward difference of the delay through the (cheap) input chain
 

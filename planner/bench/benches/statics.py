@@ -71,7 +71,8 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         inv_times.append(time.perf_counter() - t0)
         statuses.append(res.status)
         guess = res.actuation
-    f_cold, f_warm = figure("forward statics, cold (CC guess, gravity sag)", cold), figure("forward statics, warm", warm)
+    f_cold, f_warm = (figure("forward statics, cold (CC guess, gravity sag)", cold),
+                      figure("forward statics, warm", warm))
     f_base = figure("baseline: scipy solve_ivp + root shooting, cold", base_times)
     f_inv = figure("inverse statics, warm, per point of a 50-point circle", inv_times)
     f_fast = figure(f"forward statics, warm, {path}", warm_fast)
