@@ -56,7 +56,7 @@ def build_library(functions: list[ca.Function], tag: str, compiler: str,
                   defines: tuple[str, ...] = ()) -> Path:
     """Generate C for ``functions``, compile it with the hand-written ``sources`` (``defines``:
     ``NAME=VALUE`` for them) into the cached library of ``tag`` and return its path. Raises OSError / subprocess.SubprocessError when compiling fails. The library appears
-    atomically (temp file + rename), so concurrent builders never load a half-written file."""
+    atomically (temp file + rename), so concurrent builders never load a half-written file."""  # noqa: E501
     target = library_path(tag)
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False})

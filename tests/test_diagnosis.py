@@ -10,8 +10,8 @@ import subprocess
 
 import numpy as np
 import pytest
-from conftest import crp_command
 
+from conftest import crp_command
 from planner.datasets import read_dataset
 from planner.datasets.format import DatasetError
 from planner.diagnosis import diagnose, write_report
@@ -162,7 +162,7 @@ PROBE = """<script>addEventListener('load', () => {
   document.title = 'PROBE' + JSON.stringify({images: imgs.length, decoded: imgs.filter(i => i.complete && i.naturalWidth > 0).length,
     height: document.documentElement.scrollHeight, overflow: wide.length,
     scrollWidth: document.documentElement.scrollWidth, width: innerWidth, tables: document.querySelectorAll('table').length});
-});</script>"""
+});</script>"""  # noqa: E501
 
 
 def test_html_report_lays_out_in_headless_chromium(html_report, tmp_path):

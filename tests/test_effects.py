@@ -22,7 +22,8 @@ def ctx_for(u: np.ndarray, actuation: str = "displacement", t: np.ndarray | None
     return SampleContext(actuation, u, np.arange(N, dtype=float) if t is None else t, np.array(starts), np.zeros(n),
                          np.full(n, max(float(np.abs(u).max()), 1e-3)), 0.2,
                          section_of=np.array([0] * (n // 2) + [1] * (n - n // 2)), n_sections=2,
-                         tendon_end=np.array([0.1] * (n // 2) + [0.2] * (n - n // 2)), section_ends=np.array([0.1, 0.2]),
+                         tendon_end=np.array([0.1] * (n // 2) + [0.2] * (n - n // 2)),
+                         section_ends=np.array([0.1, 0.2]),
                          gravity=gravity, gravity_known=gravity is not None)
 
 

@@ -21,8 +21,7 @@ import numpy as np
 
 from robots.errors import ModelInputError
 from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Shape, TipTarget
-from robots.models.cosserat_equations import (RodEquations, RodLayout, Scales, quat_to_rot_np,
-                                              rot_to_quat_np)
+from robots.models.cosserat_equations import RodEquations, RodLayout, Scales, quat_to_rot_np, rot_to_quat_np
 from robots.models.loads import Loads
 from robots.models.so3 import rotvec_to_matrix_batch
 from solvers import codegen
@@ -218,7 +217,8 @@ class RodProblem:
         # the tip tangent R(h_tip) e3 and its derivative, for direction targets
         from robots.models.cosserat_equations import quat_to_rot
         tangent = quat_to_rot(self.tr.end_state(w)[3:7])[:, 2]
-        self.tip_tangent = BufferedFunction(ca.Function("tip_tangent", [w], [tangent, ca.densify(ca.jacobian(tangent, w))]))
+        self.tip_tangent = BufferedFunction(ca.Function("tip_tangent", [w],
+                                                        [tangent, ca.densify(ca.jacobian(tangent, w))]))
 
     def shooting_problem(self, p: np.ndarray, tensions: np.ndarray):
         """The same equations as a :class:`solvers.shooting.ShootingProblem` (numeric), for the
@@ -250,7 +250,8 @@ class RodProblem:
         return ShootingProblem(
             mesh=self.mesh,
             f=lambda yy, zz, ss, k: np.array(f(yy, zz, ss, qs[k])).reshape(-1),
-            g=lambda yy, zz, ss, k: (lambda r, J: (np.array(r).reshape(-1), np.array(J.full())))(*gfun(yy, zz, ss, qs[k])),
+            g=lambda yy, zz, ss, k: (lambda r, J: (np.array(r).reshape(-1), np.array(J.full())))(
+                *gfun(yy, zz, ss, qs[k])),
             jump=lambda k, yy: np.array(jumps[k](yy, p)).reshape(-1),
             bc=lambda a, b: np.array(bcfun(a, b, p)).reshape(-1),
             y0=y0, free=np.array(free), rows=rows, z0=z0)
@@ -579,7 +580,8 @@ class CosseratModel(Model):
 
     # -- forward -------------------------------------------------------------------------------
     def solve(self, u, loads: Loads | None = None, gravity=None, params: dict | None = None,
-              guess: Solution | np.ndarray | None = None, warm: bool = True, tol: float = 1e-10) -> tuple[RodProblem, Solution]:
+              guess: Solution | np.ndarray | None = None, warm: bool = True,
+              tol: float = 1e-10) -> tuple[RodProblem, Solution]:
         """Solve the forward statics; raises SolverError with Newton's status when it fails."""
         u = self.check_actuation(u)
         prob, p = self.pack(u, loads, gravity, params)
@@ -722,7 +724,8 @@ class CosseratModel(Model):
         g = ca.vertcat(G, (tip[list(axes)] - target[list(axes)]) / L)
         f = ca.sumsqr((tau - lo) / span)
         nlp = {"x": ca.vertcat(w, tau), "p": ca.vertcat(pfix, target, lo, span), "f": f, "g": g}
-        opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12, "ipopt.max_iter": 200,
+        opts = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12,
+                "ipopt.max_iter": 200,
                 "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-9,
                 "ipopt.warm_start_mult_bound_push": 1e-9, "ipopt.mu_init": 1e-6}
         cache[axes] = {"solver": ca.nlpsol("inverse_statics", "ipopt", nlp, opts), "lam_g": None, "lam_x": None}
@@ -795,7 +798,8 @@ class CosseratModel(Model):
         ``method="ipopt"`` solves the same problem as one NLP over all collocation unknowns and the
         tensions with IPOPT (warm-started from the last solution): the independent reference the
         SQP is checked against, several times slower."""
-        lo, hi = self.actuator_bounds() if bounds is None else (np.asarray(bounds[0], float), np.asarray(bounds[1], float))
+        lo, hi = (self.actuator_bounds() if bounds is None
+                  else (np.asarray(bounds[0], float), np.asarray(bounds[1], float)))
         if not np.all(np.isfinite(hi)):
             raise ModelInputError(f"{self.robot.name}: inverse statics needs finite actuator maxima")
         if method == "ipopt":

@@ -249,8 +249,8 @@ class PccStaticsModel(Model):
             "zero_offset": ParamSpec(tuple([0.0] * n), -zmax, zmax, "m", n,
                                      "tendon stretch at zero command (> 0 taut, < 0 slack)"),
             "pretension": ParamSpec(tuple([pre0] * m), 0.0, 50.0, "N", m,
-                                    "tension of a section's tendons at zero stretch (same effect as a common zero offset "
-                                    "k * z in this inextensible model)"),
+                                    "tension of a section's tendons at zero stretch (same effect as a common "
+                                    "zero offset k * z in this inextensible model)"),
             "routing_radius_scale": ParamSpec(tuple([1.0] * m), 0.5, 2.0, "1", m,
                                               "effective routing radius of the tendons crossing each section"),
             "tendon_hardening": ParamSpec(tuple([0.0] * m), 0.0, 2000.0, "1/m", m,
@@ -278,12 +278,14 @@ class PccStaticsModel(Model):
         theta = self.nominal_vector()
         for name, value in (params or {}).items():
             if name not in self._slices:
-                raise ModelInputError(f"model 'pcc-statics' has no parameter {name!r}; parameters: {', '.join(self._names)}")
+                raise ModelInputError(f"model 'pcc-statics' has no parameter {name!r}; "
+                                      f"parameters: {', '.join(self._names)}")
             sl = self._slices[name]
             try:
                 theta[sl] = np.broadcast_to(np.asarray(value, dtype=float), (sl.stop - sl.start,))
             except ValueError:
-                raise ModelInputError(f"parameter {name!r} takes {sl.stop - sl.start} values, got {np.size(value)}") from None
+                raise ModelInputError(f"parameter {name!r} takes {sl.stop - sl.start} values, "
+                                      f"got {np.size(value)}") from None
         if not np.all(np.isfinite(theta)):
             raise ModelInputError("model parameters must be finite")
         return theta
@@ -345,11 +347,12 @@ class PccStaticsModel(Model):
         """Circular arcs of a solved state (bend vector and compressed length per element)."""
         b = np.asarray(state, dtype=float)
         d = self.dof
-        return [Arc(b[d * k], b[d * k + 1], self.el_lengths[k] * (1 - b[d * k + 2]) if self.axial else self.el_lengths[k])
+        return [Arc(b[d * k], b[d * k + 1],
+                    self.el_lengths[k] * (1 - b[d * k + 2]) if self.axial else self.el_lengths[k])
                 for k in range(self.ne)]
 
     def _build(self) -> None:
-        m, n = self.m, self.n
+        n = self.n
         B = ca.SX.sym("b", self.dof * self.ne)
         q = ca.SX.sym("q", n)
         th = ca.SX.sym("theta", self.n_params)
@@ -501,7 +504,8 @@ class PccStaticsModel(Model):
             S = len(stations)
             P, Rm, dP, dR = kin.map(N, "serial")(Bm.T)
             result.positions = np.asarray(P).reshape(3, N, S).transpose(1, 2, 0)
-            result.rotations = np.asarray(Rm).reshape(9, N, S).transpose(1, 2, 0).reshape(N, S, 3, 3).transpose(0, 1, 3, 2)
+            result.rotations = (np.asarray(Rm).reshape(9, N, S).transpose(1, 2, 0)
+                                .reshape(N, S, 3, 3).transpose(0, 1, 3, 2))
             if sensitivities:
                 Hs, dF, _ = self._mapped("sens", N)(Bm.T, U.T, theta)
                 Hs = np.asarray(Hs).reshape(M2, N, M2).transpose(1, 0, 2)
