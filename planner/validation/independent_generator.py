@@ -7,8 +7,9 @@ same rod that warm-starts along the command stream (about 13 ms a solve here); r
 chain because it has axial compression. To keep a recording cheap, the rod is solved at every
 sample where the drive output bends and at every ``STRIDE``-th sample along straight command ramps,
 the markers interpolated in between (the memory effects run on every sample); 10-60 s a recording
-on two shared cores, most of it in the displacement-mode tendon fixed point. Displacement actuation is the same rod driven through a tendon
-spring: the tensions solve ``q = path shortening(T_distal) + stretch(T_drive)`` by a fixed point.
+on two shared cores, most of it in the displacement-mode tendon fixed point. Displacement actuation
+is the same rod driven through a tendon spring: the tensions solve
+``q = path shortening(T_distal) + stretch(T_drive)`` by a fixed point.
 
 Effects, in forms the library (``robots/effects``) does not use; every one that exists in both
 actuation modes appears in both:
@@ -217,7 +218,8 @@ def make_truth(case: Case, rng: np.random.Generator) -> Truth:
         elif e == "backlash":
             tr.play = (rng.uniform(0.4, 0.7) if tension else rng.uniform(0.35e-3, 0.6e-3)) * rng.uniform(0.9, 1.1, 6)
         elif e == "creep":
-            tr.creep = ((rng.uniform(0.08, 0.12), rng.uniform(1.0, 2.5)), (rng.uniform(0.06, 0.1), rng.uniform(6.0, 12.0)))
+            tr.creep = ((rng.uniform(0.08, 0.12), rng.uniform(1.0, 2.5)),
+                        (rng.uniform(0.06, 0.1), rng.uniform(6.0, 12.0)))
         elif e == "calibration_offset":
             common = rng.choice([-1.0, 1.0]) * rng.uniform(0.4, 0.8, 2) * unit
             tr.zero = np.repeat(common, 3) + rng.normal(0, 0.03 * unit, 6)

@@ -126,7 +126,8 @@ def target_rows(generator: str, stats: dict) -> list[dict]:
         case(f"{g} effect outside the library: no wrong name, tentative or confident ({c['outside']} test cases)",
              s["outside_clean_pct"], "%", 90.0, "higher"),
         case(f"{g} right effects named: test RMSE after <= {WITHIN} x noise floor ({c['right']} cases)",
-             s["right_within_pct"], "%", 80.0, "higher", median_after_over_floor=stats["right_median_after_over_floor"]),
+             s["right_within_pct"], "%", 80.0, "higher",
+             median_after_over_floor=stats["right_median_after_over_floor"]),
         case(f"{g} ambiguity sets that hold the truth ({c['ambiguity_sets']} sets; none given fails)",
              s["ambiguity_truth_in_set_pct"], "%", 95.0, "higher"),
     ] + ([case(f"{g} weak protocol judged from the data (signature vs {SHOWN} x floor): coverage disagrees "
