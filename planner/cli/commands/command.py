@@ -74,6 +74,11 @@ def run(args) -> Output:
         return Output(data, text, exit_code=0 if answer.get("ok") else 2)
 
 
+def _endings(watch) -> list[str]:
+    events = [m["event"]["type"] for m in list(watch.messages) if m.get("event")]
+    return [e for e in events if e in ("completed", "stopped", "fault")]
+
+
 def _follow(client, watch, robot: str, executor: str, give_up_s: float = 3600.0) -> dict:
     """Progress to stderr until the executor stops moving (completed, stopped or fault); sends
     heartbeats meanwhile."""
@@ -89,8 +94,14 @@ def _follow(client, watch, robot: str, executor: str, give_up_s: float = 3600.0)
             moving = msg.get("mode") in ("running", "pausing", "paused", "resuming", "stopping")
             seen_moving = seen_moving or moving
             if seen_moving and not moving:
-                events = [m["event"]["type"] for m in list(watch.messages) if m.get("event")]
-                ends = [e for e in events if e in ("completed", "stopped", "fault")]
+                # the executor announces the mode change first and the ending (completed, stopped,
+                # fault) in the next message: give that one a moment to arrive on a loaded host
+                ends = _endings(watch)
+                grace = time.monotonic() + 2.0
+                while not ends and time.monotonic() < grace:
+                    time.sleep(0.05)
+                    ends = _endings(watch)
+                msg = watch.last
                 return {"mode": msg.get("mode"), "event": ends[-1] if ends else None,
                         "fault": msg.get("fault"), "tracking": msg.get("tracking"), "tau": msg.get("tau")}
             if moving and time.monotonic() - last_print > 0.5:
