@@ -438,8 +438,9 @@ def release(robot, holding: list[tuple[float, np.ndarray, np.ndarray]], gravity:
     elems = np.array([[k - 1, k if k < z.size - 1 else -1] for k in nodes], dtype=np.int64)
     g = np.asarray(gravity, dtype=float)
     loads_kernel, kv_kernel = _release_kernels()
-    settle_c = 2.0 * first_mode(robot)
-    settle = 16.0 / first_mode(robot) if settle is None else settle   # critical damping leaves (1 + 16) e^-16
+    omega_1 = first_mode(robot)
+    settle_c = 2.0 * omega_1
+    settle = 16.0 / omega_1 if settle is None else settle   # critical damping leaves (1 + 16) e^-16
     state = {"c": settle_c, "hold": True}
 
     class Loads(ea.NoForces):

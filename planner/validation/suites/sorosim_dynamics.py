@@ -121,12 +121,12 @@ def run(progress_factory=None, quick: bool = False) -> dict:
         return skipped(SUITE, f"reference data not found at {shared_path('data', 'sorosim-reference')}")
     tests = (1, 5, 9) if quick else tuple(range(1, 11))
     duration = 2.0 if quick else None
-    cases, rows = [], []
+    cases, rows, models = [], [], {}
+    factory = progress_factory or (lambda total, label: null_progress(total, label))
     for rod in ("steel", "tpu"):
         robot = load_robot(ROD_FILES[rod][1])
         L = robot.length
-        model = CosseratDynamics(robot, dt=DT, load_stations=(L / 2, L))
-        factory = progress_factory or (lambda total, label: null_progress(total, label))
+        model = models[rod] = CosseratDynamics(robot, dt=DT, load_stations=(L / 2, L))
         with factory(len(tests), f"sorosim dynamics {rod}") as progress:
             for test in tests:
                 rows.append(release_errors(rod, test, duration, DT, model))
@@ -143,12 +143,9 @@ def run(progress_factory=None, quick: bool = False) -> dict:
     window = 0.3 if quick else 1.0
     elastica_rows = []
     for rod, picked in subset.items():
-        robot = load_robot(ROD_FILES[rod][1])
-        model = CosseratDynamics(robot, dt=DT, load_stations=(robot.length / 2, robot.length))
-        factory = progress_factory or (lambda total, label: null_progress(total, label))
         with factory(len(picked), f"PyElastica release {rod}") as progress:
             for test in picked:
-                elastica_rows.append(elastica_errors(rod, test, window, model))
+                elastica_rows.append(elastica_errors(rod, test, window, models[rod]))
                 progress.update(1)
         mine = [r for r in elastica_rows if r["rod"] == rod]
         worst = max(mine, key=lambda r: r["tip_max"])
