@@ -93,6 +93,7 @@ class CompiledNewton:
 
     def __init__(self, tr: Transcription, residual: ca.Function, jacobian: ca.Function, library: Path):
         self.layout = CondensedLayout(tr)
+        self.jacobian = jacobian
         self.condensed = CondensedSolver(tr, jacobian.sparsity_out(0))
         n = tr.size
         self.w, self.G, self.p = np.zeros(n), np.zeros(n), np.zeros(residual.nnz_in(1))

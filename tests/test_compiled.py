@@ -14,6 +14,7 @@ import pytest
 
 from robots.description import load_dict, load_robot, parse_toml, resolve
 from robots.models import get_model
+from robots.models.base import TipTarget
 from robots.models.loads import Loads, PointLoad
 from solvers import codegen
 from solvers.compiled_newton import CompiledNewton, build, build_functions
@@ -130,3 +131,54 @@ def test_compiled_library_is_built_once_and_agrees(tmp_path, monkeypatch, capsys
     again = get_model("cosserat", robot, compiled="auto", **options)
     assert "compiling" not in capsys.readouterr().err and again.problem().compiled is not None
     _agree(model, get_model("cosserat", robot, **options), np.array([3.0, 0.2, 0.2, 0.2]))
+
+
+# -- inverse statics: the SQP iterations in C (solvers.compiled_sqp) --------------------------------
+
+CIRCLE = [np.array([-0.04 + 0.03 * np.cos(a), 0.04 + 0.03 * np.sin(a), 0.0]) for a in np.linspace(0, 2 * np.pi, 12)]
+
+
+def _inverse_along(model, targets, **options):
+    model.forget_warm_start()
+    guess, out = None, []
+    for position in targets:
+        result = model.inverse(TipTarget(position, free_axes=(2,)), guess=guess, **options)
+        guess = result.actuation
+        out.append(result)
+    return out
+
+
+@needs_compiler
+def test_compiled_inverse_matches_fallback_small_rod():
+    """A degree-1 Kirchhoff rod: the SQP library compiles in seconds (VM Jacobian for the factor)."""
+    robot = load_robot("seed001-tdcr")
+    options = {"degree": 1, "variant": "kirchhoff", "actuation": "tension"}
+    model, reference = get_model("cosserat", robot, **options), get_model("cosserat", robot, **options)
+    prob = model.problem()
+    prob.compiled_sqp = prob.load_compiled_sqp(required=True)
+    lo, hi = model.actuator_bounds()
+    fast = _inverse_along(model, CIRCLE, bounds=(lo, 0.8 * hi))
+    slow = _inverse_along(reference, CIRCLE, bounds=(lo, 0.8 * hi))
+    L = robot.length
+    assert all(r.stats["path"] == "compiled" for r in fast) and all(r.stats["path"] == "fallback" for r in slow)
+    for a, b in zip(fast, slow):
+        assert a.status == b.status == "ok"
+        assert np.max(np.abs(a.actuation - b.actuation)) < 1e-8 * np.max(hi)
+        assert np.linalg.norm(a.shape.tip_position - b.shape.tip_position) < 1e-9 * L
+    # an unreachable target (the QP falls back to the closest tip) and a projection (a far jump)
+    far = [np.array([0.0, 0.0, 0.0]), np.array([0.2, 0.0, 0.0]), CIRCLE[0]]
+    for a, b in zip(_inverse_along(model, far), _inverse_along(reference, far)):
+        assert a.status == b.status
+        assert np.max(np.abs(a.actuation - b.actuation)) < 1e-7 * np.max(hi)
+
+
+def test_compiled_inverse_without_compiler(tmp_path, monkeypatch):
+    monkeypatch.setenv("CRP_CACHE_DIR", str(tmp_path))
+    monkeypatch.setenv("CC", "/nonexistent")
+    robot = load_robot("seed001-tdcr")
+    model = get_model("cosserat", robot, degree=1, variant="kirchhoff", actuation="tension")
+    assert model.problem().load_compiled_sqp(required=False) is None
+    with pytest.raises(SolverError, match="C compiler"):
+        model.problem().load_compiled_sqp(required=True)
+    result = model.inverse(TipTarget(CIRCLE[0], free_axes=(2,)))
+    assert result.status == "ok" and result.stats["path"] == "fallback"

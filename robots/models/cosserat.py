@@ -24,9 +24,10 @@ from robots.models.base import Capabilities, InverseResult, Model, ParamSpec, Sh
 from robots.models.cosserat_equations import RodEquations, RodLayout, Scales, quat_to_rot_np, rot_to_quat_np
 from robots.models.loads import Loads
 from robots.models.so3 import rotvec_to_matrix_batch
-from solvers import codegen
+from solvers import codegen, compiled_newton
 from solvers.collocation import CollocationScheme, CondensedSolver, build_mesh, transcribe
 from solvers.compiled_newton import CompiledNewton, load_compiled
+from solvers.compiled_sqp import CompiledSQP, SQPProblem, load_compiled_sqp
 from solvers.errors import SolverError
 from solvers.newton import BufferedFunction, NewtonSolver, SparsePattern
 from solvers.small_qp import bounded_least_squares, warm_qp
@@ -98,6 +99,7 @@ class RodProblem:
         self.P = ParamLayout(self._param_entries())
         self._build(scheme)
         self.compiled: CompiledNewton | None = None   # set by CosseratModel per its option
+        self.compiled_sqp: CompiledSQP | None = None  # likewise, for the inverse statics
 
     def code_key(self) -> str:
         """Cache key of this problem's compiled solver: everything the generated code bakes in
@@ -106,6 +108,14 @@ class RodProblem:
                                  self.layout, self.scheme, self.slack_smoothing, self.stations,
                                  self.mesh.tolist(), self.twist.tolist(), self.ends.tolist(),
                                  [d.s for d in self.disks], self.sections, self.scales)
+
+    def load_compiled_sqp(self, required: bool) -> CompiledSQP | None:
+        """The compiled SQP iterations of this problem (:mod:`solvers.compiled_sqp`), its
+        factorisations on the compiled Jacobian when the forward library is loaded, else the VM's."""
+        jacobian = (self.compiled.jacobian if self.compiled is not None
+                    else compiled_newton.build_functions(self.tr, self.P.size, "rod")[1])
+        return load_compiled_sqp(self.tr, self.dG_dact.fun, jacobian, self.P.size, self.code_key(), self.E,
+                                 self.P["act"], self.L, required, _note)
 
     # -- symbolic construction -------------------------------------------------------------------
     def section_of(self, s_si: float) -> int:
@@ -434,8 +444,10 @@ class CosseratModel(Model):
     ``off`` (default) the Python Newton; ``auto`` chord-Newton in C (:mod:`solvers.compiled_newton`)
     from the on-disk cache, compiling it first (about a minute, announced on stderr) when a C
     compiler exists, else the Python Newton; ``on`` the same but an error without a compiler. A
-    compiled solve that does not converge falls back to the Python Newton for that call. Planning
-    keeps ``off``: its trajectory checksums were recorded on the Python path."""
+    compiled solve that does not converge falls back to the Python Newton for that call. The
+    option also compiles the inverse statics' SQP iterations (:mod:`solvers.compiled_sqp`: a small
+    library, seconds to build). Planning keeps ``off`` unless the request's ``model_options`` ask:
+    its trajectory checksums were recorded on the Python path."""
 
     name = "cosserat"
     summary = "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"
@@ -473,6 +485,7 @@ class CosseratModel(Model):
         prob = self.problem(tuple(load_stations))
         if compiled != "off":
             prob.compiled = load_compiled(prob.tr, prob.P.size, prob.code_key(), compiled == "on", _note)
+            prob.compiled_sqp = prob.load_compiled_sqp(compiled == "on")
 
     @classmethod
     def actuation_modes(cls) -> tuple[str, ...]:
@@ -482,6 +495,9 @@ class CosseratModel(Model):
         self._last.clear()
         self._sqp_lu.clear()
         self._active = None
+        for prob in self._problems.values():
+            if prob.compiled_sqp is not None:
+                prob.compiled_sqp.forget()
 
     # -- problems ------------------------------------------------------------------------------
     def problem(self, stations: tuple[float, ...] = ()) -> RodProblem:
@@ -797,7 +813,11 @@ class CosseratModel(Model):
 
         ``method="ipopt"`` solves the same problem as one NLP over all collocation unknowns and the
         tensions with IPOPT (warm-started from the last solution): the independent reference the
-        SQP is checked against, several times slower."""
+        SQP is checked against, several times slower.
+
+        With the model's ``compiled`` option on (or auto, with a compiler or a cached library) the
+        SQP iterations run in C (:mod:`solvers.compiled_sqp`; not for direction targets), the same
+        algorithm and tests; ``stats["path"]`` says which ran, ``compiled`` or ``fallback``."""
         lo, hi = (self.actuator_bounds() if bounds is None
                   else (np.asarray(bounds[0], float), np.asarray(bounds[1], float)))
         if not np.all(np.isfinite(hi)):
@@ -822,7 +842,39 @@ class CosseratModel(Model):
         else:
             prob, sol = self.solve(u, loads, gravity, params)
             w, p = sol.w.copy(), sol.p.copy()
+        problem = SQPProblem(np.asarray(target.position, dtype=float), weights, tuple(axes), lo, hi, span,
+                             effort_weight, tol, max_iter)
+
+        def project(u_now: np.ndarray, w_now: np.ndarray) -> np.ndarray:
+            return self.solve(u_now, loads, gravity, params, guess=w_now)[1].w.copy()
+
+        if prob.compiled_sqp is not None and target.direction is None:
+            sol, path = self._sqp_compiled(prob, w, p, problem, project), "compiled"
+        else:
+            sol, path = self._sqp_python(prob, w, p, u, problem, target, project), "fallback"
+        u, iters = sol.p[prob.P["act"]].copy(), sol.iterations
+        if sol.residual > 1e-9:  # stopped off the manifold (stalled): land on it at the final actuation
+            prob, sol = self.solve(u, loads, gravity, params, guess=sol.w)
+        self._last[prob.stations] = sol
+        shape = prob.shape(sol)
+        tip = shape.tip_position
+        err = target.error(tip) + L * target.direction_error(shape.tip_tangent)
+        status = "ok" if err <= max(tol, 10 * tol) else "unreachable"
+        msg = "" if status == "ok" else (
+            f"closest reachable tip is {err * 1e3:.3g} mm from the target within "
+            f"{self.actuation} limits [{lo.min():.3g}, {hi.max():.3g}] {self.unit}")
+        shape.info = {"tensions": prob.tensions(sol.w, sol.p).tolist()}
+        return InverseResult(u, shape, status, err, iters, msg,
+                             {"seconds": time.perf_counter() - t0, "active_lower": (u <= lo + 1e-12).tolist(),
+                              "path": path})
+
+    def _sqp_python(self, prob: RodProblem, w: np.ndarray, p: np.ndarray, u: np.ndarray, problem: SQPProblem,
+                    target: TipTarget, project) -> Solution:
+        """The SQP iterations of :meth:`inverse` in Python (the fallback; direction targets)."""
         act = prob.P["act"]
+        target_position, weights, axes = problem.target, problem.weights, list(problem.axes)
+        lo, hi, span, L = problem.lo, problem.hi, problem.span, prob.L
+        w, p = w.copy(), p.copy()
         newton = prob.newton
         iters = 0
         last_err = np.inf
@@ -831,7 +883,7 @@ class CosseratModel(Model):
         # iteration contracts fast (chord SQP); otherwise refactor at the current point
         lu = self._sqp_lu.get(prob.stations) if self._sqp_lu.get(prob.stations) is not None else None
         progress_measure = np.inf
-        for iters in range(1, max_iter + 1):
+        for iters in range(1, problem.max_iter + 1):
             # one full-space SQP step: linearise equilibrium and tip together, eliminate dw
             if lu is None:
                 G, Jnz = newton.evaluate(w, p)
@@ -847,7 +899,7 @@ class CosseratModel(Model):
             w_newton, S = sol_cols[:, 0], sol_cols[:, 1:]
             tip_lin = L * prob.E @ (w + w_newton)
             A_full = L * prob.E @ S
-            err_vec = (target.position - tip_lin)[axes] * weights[axes]
+            err_vec = (target_position - tip_lin)[axes] * weights[axes]
             A = A_full[axes] * weights[axes, None] / L
             b = err_vec / L
             if target.direction is not None:
@@ -859,7 +911,7 @@ class CosseratModel(Model):
                                                  self._active if self._active is not None
                                                  and self._active.size == u.size else None)
             if not feasible:  # not reachable within this step: move to the closest tip instead
-                mu = math.sqrt(effort_weight)
+                mu = math.sqrt(problem.effort_weight)
                 du = bounded_least_squares(np.vstack([A, mu * np.diag(1.0 / span)]),
                                            np.concatenate([b, -mu * (u - lo) / span]), step_lo, step_hi)
             du = np.clip(u + du, lo, hi) - u
@@ -869,11 +921,10 @@ class CosseratModel(Model):
             G_new = newton.residual(w, p)
             if float(np.max(np.abs(G_new))) > 1e-3:
                 # the linearisation was poor (large step): project back onto equilibrium
-                prob, sol = self.solve(u, loads, gravity, params, guess=w)
-                w = sol.w.copy()
+                w = project(u, w)
                 G_new = newton.residual(w, p)
             tip = L * prob.E @ w
-            err = float(np.linalg.norm((target.position - tip)[axes] * weights[axes]))
+            err = float(np.linalg.norm((target_position - tip)[axes] * weights[axes]))
             if target.direction is not None:
                 err += L * target.direction_error(prob.tip_tangent(w)[0])
             step = float(np.max(np.abs(du) / span))
@@ -884,7 +935,7 @@ class CosseratModel(Model):
             # a fresh (Newton) step is quadratically accurate: once the tip is met and the step was
             # small, another would change the effort by O(step^2) only; chord steps converge
             # linearly, so they must have stopped moving
-            if err <= tol and step < (1e-3 if fresh else 1e-7) and float(np.max(np.abs(G_new))) <= 1e-9:
+            if err <= problem.tol and step < (1e-3 if fresh else 1e-7) and float(np.max(np.abs(G_new))) <= 1e-9:
                 break
             if step < 1e-12 and float(np.max(np.abs(G_new))) <= 1e-9:
                 break
@@ -893,17 +944,20 @@ class CosseratModel(Model):
             if stalled > 8:
                 break
         self._sqp_lu[prob.stations] = lu
-        sol = Solution(w, p, iters, float(np.max(np.abs(G_new))), lu, 0.0)
-        if sol.residual > 1e-9:  # stopped off the manifold (stalled): land on it at the final actuation
-            prob, sol = self.solve(u, loads, gravity, params, guess=w)
-        self._last[prob.stations] = sol
-        shape = prob.shape(sol)
-        tip = shape.tip_position
-        err = target.error(tip) + L * target.direction_error(shape.tip_tangent)
-        status = "ok" if err <= max(tol, 10 * tol) else "unreachable"
-        msg = "" if status == "ok" else (
-            f"closest reachable tip is {err * 1e3:.3g} mm from the target within "
-            f"{self.actuation} limits [{lo.min():.3g}, {hi.max():.3g}] {self.unit}")
-        shape.info = {"tensions": prob.tensions(sol.w, sol.p).tolist()}
-        return InverseResult(u, shape, status, err, iters, msg,
-                             {"seconds": time.perf_counter() - t0, "active_lower": (u <= lo + 1e-12).tolist()})
+        return Solution(w, p, iters, float(np.max(np.abs(G_new))), lu, 0.0)
+
+    def _sqp_compiled(self, prob: RodProblem, w: np.ndarray, p: np.ndarray, problem: SQPProblem,
+                      project) -> Solution:
+        """The same iterations in C (:mod:`solvers.compiled_sqp`); its factor warm-starts the
+        compiled forward solve too (same condensed layout)."""
+        sqp = prob.compiled_sqp
+        sqp.active = self._active if self._active is not None and self._active.size == self.n_actuators else None
+        try:
+            res = sqp.solve(w, p, problem, project)
+        except SolverError as exc:
+            raise SolverError(f"{self.robot.name}: {exc}") from None
+        self._active = sqp.active
+        p = p.copy()
+        p[prob.P["act"]] = res.u
+        return Solution(res.w, p, res.iterations, res.residual, None, 0.0, compiled_factor=sqp.factor,
+                        path="compiled")
