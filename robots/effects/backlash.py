@@ -41,11 +41,8 @@ class Backlash(Effect):
         w, sp = float(p["width"]), float(p["spread"])
         if sp == 0.0:
             return play(u - w, u + w, ctx.starts, ctx.rest)
-        out = np.zeros_like(u)
-        for c in np.linspace(-1.0, 1.0, PLAYS):
-            wk = w * (1.0 + sp * c)
-            out += play(u - wk, u + wk, ctx.starts, ctx.rest)
-        return out / PLAYS
+        wk = (w * (1.0 + sp * np.linspace(-1.0, 1.0, PLAYS)))[:, None]           # (PLAYS, 1): one pass
+        return play(u[:, None] - wk, u[:, None] + wk, ctx.starts, ctx.rest).mean(axis=1)
 
     def identified(self, ok: dict[str, bool]) -> bool:
         return ok.get("width", False)

@@ -169,50 +169,69 @@ class Effect:
 # sequence operators shared by several effects
 
 
-def play(lower: np.ndarray, upper: np.ndarray, starts: np.ndarray, rest: np.ndarray) -> np.ndarray:
-    """The play (stop) operator with per-sample band: y_k = clip(y_{k-1}, lower_k, upper_k), each
-    trial starting from ``rest`` (the robot is assumed to come from rest). (N, n) arrays."""
-    N = lower.shape[0]
-    y = np.empty_like(lower)
-    if N == 0:
-        return y
+def by_trial(starts: np.ndarray, N: int) -> tuple[np.ndarray, np.ndarray]:
+    """Rows laid out trial by trial: ``idx`` (T, L) the row of step k of each trial (padded with its
+    last row), ``valid`` (T, L) where a trial has that step. The trials are independent, so a
+    sequence operator steps them all together, one row of each per step (L steps, not N)."""
     starts = np.unique(np.r_[0, np.asarray(starts, dtype=int)])
     lengths = np.r_[starts[1:], N] - starts
-    # the trials are independent: step them together, one row of each per step
-    prev = np.tile(np.asarray(rest, dtype=float), (len(starts), 1))
-    for k in range(int(lengths.max())):
-        live = np.flatnonzero(lengths > k)
-        rows = starts[live] + k
-        prev[live] = np.minimum(np.maximum(prev[live], lower[rows]), upper[rows])
-        y[rows] = prev[live]
+    k = np.arange(int(lengths.max()))
+    return starts[:, None] + np.minimum(k[None, :], lengths[:, None] - 1), k[None, :] < lengths[:, None]
+
+
+def _unpad(Y: np.ndarray, idx: np.ndarray, valid: np.ndarray, N: int) -> np.ndarray:
+    """(L, T, ...) per-step values back to (N, ...) rows."""
+    y = np.empty((N,) + Y.shape[2:], dtype=float)
+    y[idx[valid]] = np.moveaxis(Y, 0, 1)[valid]
     return y
 
 
-def low_pass(u: np.ndarray, t: np.ndarray, tau: float, starts: np.ndarray, rest: np.ndarray) -> np.ndarray:
+def play(lower: np.ndarray, upper: np.ndarray, starts: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """The play (stop) operator with per-sample band: y_k = clip(y_{k-1}, lower_k, upper_k), each
+    trial starting from ``rest`` (the robot is assumed to come from rest). (N, ...) arrays; ``rest``
+    broadcasts to a row (several bands stacked along the trailing axes run in one pass)."""
+    N = lower.shape[0]
+    if N == 0:
+        return np.empty_like(lower)
+    idx, valid = by_trial(starts, N)
+    lo, hi = np.moveaxis(lower[idx], 1, 0), np.moveaxis(upper[idx], 1, 0)     # (L, T, ...)
+    Y = np.empty_like(lo)
+    prev = np.broadcast_to(np.asarray(rest, dtype=float), lo.shape[1:]).copy()
+    for k in range(lo.shape[0]):
+        np.maximum(prev, lo[k], out=prev)
+        np.minimum(prev, hi[k], out=prev)
+        Y[k] = prev
+    return _unpad(Y, idx, valid, N)
+
+
+def low_pass(u: np.ndarray, t: np.ndarray, tau: float | np.ndarray, starts: np.ndarray,
+             rest: np.ndarray) -> np.ndarray:
     """First-order lag of u (time constant tau, s) along each trial, from ``rest``; exact for a
-    command that ramps linearly between samples."""
+    command that ramps linearly between samples. (N, ...) arrays; ``tau`` and ``rest`` broadcast
+    to a row (several time constants stacked along the trailing axes run in one pass)."""
     N = u.shape[0]
-    y = np.empty_like(u)
-    is_start = np.zeros(N, dtype=bool)
-    is_start[starts] = True
-    prev_y = np.asarray(rest, dtype=float).copy()
-    prev_u = prev_y.copy()
-    prev_t = t[0] if N else 0.0
-    tau = max(float(tau), 1e-9)
-    for k in range(N):
-        if is_start[k]:
-            prev_y = np.asarray(rest, dtype=float).copy()
-            prev_u = prev_y.copy()
-            prev_t = t[k]
-        dt = max(float(t[k] - prev_t), 0.0)
-        a = np.exp(-dt / tau)
-        # y' = (u - y) / tau with u linear from prev_u to u_k over dt
-        slope = (u[k] - prev_u) / dt if dt > 0 else 0.0 * prev_u
-        prev_y = prev_u + (prev_y - prev_u) * a + slope * (dt - tau * (1.0 - a)) if dt > 0 else prev_y
-        prev_u = u[k]
-        prev_t = t[k]
-        y[k] = prev_y
-    return y
+    if N == 0:
+        return np.empty_like(u, dtype=float)
+    idx, valid = by_trial(starts, N)
+    U = np.moveaxis(np.asarray(u, dtype=float)[idx], 1, 0)                    # (L, T, ...)
+    tt = np.moveaxis(np.asarray(t, dtype=float)[idx], 1, 0)                   # (L, T)
+    tau = np.maximum(np.asarray(tau, dtype=float), 1e-9)
+    # y' = (u - y) / tau with u linear from u_(k-1) to u_k over dt: y_k = a_k y_(k-1) + b_k
+    # (a trial's first sample: rest; dt = 0 keeps y)
+    dt = np.maximum(np.diff(tt, axis=0), 0.0).reshape(tt.shape[0] - 1, -1, *(1,) * (U.ndim - 2))
+    moving = dt > 0
+    a = np.where(moving, np.exp(-dt / tau), 1.0)
+    slope = np.diff(U, axis=0) / np.where(moving, dt, 1.0)
+    b = np.where(moving, U[:-1] * (1.0 - a) + slope * (dt - tau * (1.0 - a)), 0.0)
+    shape = np.broadcast_shapes(U.shape[1:], a.shape[1:])
+    Y = np.empty((U.shape[0],) + shape)
+    prev = np.broadcast_to(np.asarray(rest, dtype=float), shape).copy()
+    Y[0] = prev
+    for k in range(1, U.shape[0]):
+        prev *= a[k - 1]
+        prev += b[k - 1]
+        Y[k] = prev
+    return _unpad(Y, idx, valid, N)
 
 
 def motion_direction(u: np.ndarray, starts: np.ndarray, rest: np.ndarray, tol: np.ndarray) -> np.ndarray:

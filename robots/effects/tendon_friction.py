@@ -41,17 +41,15 @@ class TendonFriction(Effect):
         m = float(p["mu_base"]) + float(p["mu"]) * np.abs(state.wrap)
         load = np.maximum(u, 0.0) if ctx.actuation == "tension" else np.maximum(state.stretch, 0.0)
         sp = float(p.get("spread", 0.0))
-        out = np.zeros_like(u)
-        factors = [1.0] if sp == 0.0 else list(1.0 + sp * np.linspace(-1.0, 1.0, 5))
-        for f in factors:
-            if ctx.actuation == "tension":      # band on the actuator's tension itself
-                lo = u - (1.0 - np.exp(-m * f)) * load
-                hi = u + (np.exp(m * f) - 1.0) * load
-            else:                               # band on the command, from the transmitted stretch x:
-                lo = u - (np.exp(m * f) - 1.0) * load     # pulling: the drive stretches by x e^m
-                hi = u + (1.0 - np.exp(-m * f)) * load    # releasing: by x e^-m
-            out += play(lo, hi, ctx.starts, ctx.rest)
-        return out / len(factors)
+        f = np.array([1.0] if sp == 0.0 else 1.0 + sp * np.linspace(-1.0, 1.0, 5))[:, None]
+        m, load, u3 = m[:, None] * f, load[:, None], u[:, None]          # (N, bands, n): one pass
+        if ctx.actuation == "tension":      # band on the actuator's tension itself
+            lo = u3 - (1.0 - np.exp(-m)) * load
+            hi = u3 + (np.exp(m) - 1.0) * load
+        else:                               # band on the command, from the transmitted stretch x:
+            lo = u3 - (np.exp(m) - 1.0) * load     # pulling: the drive stretches by x e^m
+            hi = u3 + (1.0 - np.exp(-m)) * load    # releasing: by x e^-m
+        return play(lo, hi, ctx.starts, ctx.rest).mean(axis=1)
 
     def identified(self, ok: dict[str, bool]) -> bool:
         return ok.get("mu", False) or ok.get("mu_base", False)
