@@ -7,6 +7,11 @@ The mechanics model is chosen per request (``cosserat`` by default for tendon ro
 derives the tendon displacements from the solved shape (plus tendon compliance when the
 description gives it), so both channels are planned and limited whatever the motors command.
 
+The Cosserat model's compiled solvers (issue 18: forward Newton and the inverse statics' SQP in
+C, :mod:`solvers.compiled_sqp`) are opt-in per request, ``model_options: {"compiled": "auto"}``
+(or ``"on"``: an error without a C compiler); the default stays the Python path, whose results the
+recorded trajectories pin. ``meta["inverse_statics_path"]`` says which path the inverse ran.
+
 Every failure is a :class:`~planner.errors.PlanningError` naming the constraint, where along the
 path (normalised arc length u) or in time it binds, and the closest feasible variant.
 """
@@ -95,10 +100,12 @@ def _bound_report(model, u: np.ndarray, limits: ChannelLimits) -> list[str]:
 
 
 def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits: ChannelLimits,
-                     progress=None, displacement=None, guess=None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
+                     progress=None, displacement=None, guess=None,
+                     paths: set | None = None) -> tuple[np.ndarray, np.ndarray | None, np.ndarray]:
     """Inverse solutions at every path point, each warm-started from the previous one:
     (actuation, displacement or None, model tip) per point. ``displacement(u)`` (optional) is
-    evaluated right after each solve, while the model's warm state is exactly that solution."""
+    evaluated right after each solve, while the model's warm state is exactly that solution.
+    ``paths`` collects which solver path each inverse reported (``stats["path"]``, where given)."""
     progress = progress or null_progress()
     q = np.zeros((len(points), model.n_actuators))
     disp = np.zeros_like(q) if displacement else None
@@ -121,6 +128,8 @@ def solve_along_path(model, points: np.ndarray, u: np.ndarray, free_axes, limits
                 + f": {result.message}; the path is feasible up to u = {reach:.3f}",
                 details={"constraint": constraint, "where": {"u": float(u[k])},
                          "closest": {"reachable_until_u": reach}, "tip_error_m": result.tip_error})
+        if paths is not None and "path" in result.stats:
+            paths.add(result.stats["path"])
         q[k] = result.actuation
         tips[k] = result.shape.tip_position
         if displacement:
@@ -213,9 +222,11 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
     names = model.actuator_names()
 
     t0 = time.perf_counter()
+    solver_paths: set[str] = set()   # compiled / fallback, as the model's inverse reports them
     displacement = displacement_map(model, robot)
     with factory(len(points), "inverse statics along the path") as progress:
-        q, disp, tips = solve_along_path(model, points, u, path.free_axes, limits, progress, displacement)
+        q, disp, tips = solve_along_path(model, points, u, path.free_axes, limits, progress, displacement,
+                                         paths=solver_paths)
     disp_limits = displacement_limits(robot, request) if disp is not None else None
     timings["inverse_statics_s"] = time.perf_counter() - t0
     timings["time_law_s"] = 0.0
@@ -243,7 +254,7 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
         extra_q, extra_d, extra_tips = [], [], []
         for uk, k in zip(new_u, left):
             qk, dk, tk = solve_along_path(model, path.at([uk]), np.array([uk]), path.free_axes, limits,
-                                          None, displacement, guess=q[k])
+                                          None, displacement, guess=q[k], paths=solver_paths)
             extra_q.append(qk[0]), extra_tips.append(tk[0])
             if dk is not None:
                 extra_d.append(dk[0])
@@ -301,6 +312,7 @@ def plan(request: PlanRequest, progress_factory: Callable | None = None) -> Traj
                              "tips at waypoints, cubic spline in the path parameter" if refinement == "none"
                              else "Cosserat dynamics (implicit time stepping) at every sample"},
               "time_law": {"grid_points": law.grid_points, "refinement": refinement},
+              "inverse_statics_path": "+".join(sorted(solver_paths)) or None,
               "waypoints": {"requested": request.waypoints, "added_where_the_tip_strayed": added,
                             "path_tolerance_m": PATH_TOLERANCE}},
     )
