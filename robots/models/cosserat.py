@@ -229,6 +229,10 @@ class RodProblem:
         tangent = quat_to_rot(self.tr.end_state(w)[3:7])[:, 2]
         self.tip_tangent = BufferedFunction(ca.Function("tip_tangent", [w],
                                                         [tangent, ca.densify(ca.jacobian(tangent, w))]))
+        # shape() once per inverse solve: node arc lengths and the end state without per-call rebuilding
+        self._node_s = np.append(self.tr.node_s().reshape(-1), self.mesh[-1])
+        self._end_state = BufferedFunction(self.tr.end_state)
+        self._nominal: np.ndarray | None = None
 
     def shooting_problem(self, p: np.ndarray, tensions: np.ndarray):
         """The same equations as a :class:`solvers.shooting.ShootingProblem` (numeric), for the
@@ -280,6 +284,12 @@ class RodProblem:
 
     # -- numeric helpers -----------------------------------------------------------------------
     def nominal_params(self) -> np.ndarray:
+        """The description's parameter vector (a copy: callers edit it)."""
+        if self._nominal is None:
+            self._nominal = self._nominal_params()
+        return self._nominal.copy()
+
+    def _nominal_params(self) -> np.ndarray:
         P, robot, bb = self.P, self.robot, self.robot.backbone
         p = np.zeros(P.size)
         p[P["gravity"]] = robot.gravity
@@ -375,7 +385,8 @@ class RodProblem:
         return n, m
 
     def shape(self, sol: Solution) -> Shape:
-        s, y = self.tr.states(sol.w)
+        s = self._node_s   # what tr.states(w) returns, from buffers
+        y = np.vstack([sol.w[self.tr.y_index].reshape(-1, self.tr.ny), self._end_state(sol.w)[0]])
         sc = self.scales
         shape = Shape(s * self.L, y[:, 0:3] * self.L, quat_to_rot_np(y[:, 3:7]), y[:, 7:10] * sc.force,
                       y[:, 10:13] * sc.moment)
