@@ -21,7 +21,7 @@ MISSED = {   # (generator, row prefix) -> why it is expected to fail today
 
 @pytest.fixture(scope="module")
 def result():
-    return suite.run()
+    return suite.run(jobs=2)
 
 
 def _rows():
@@ -42,5 +42,6 @@ def _rows():
 def test_target(result, generator, prefix):
     rows = [c for c in result["cases"] if c["name"].startswith(f"[{generator}] {prefix}")]
     table = "\n".join(f"{r['case']:44s} truth {r['truth']} found {r['found']} after/floor "
-                      f"{r['after_over_floor']:.2f}" for r in result["runs"] if r["generator"] == generator)
+                      f"{r['after_over_floor'] if r['after_over_floor'] is None else round(r['after_over_floor'], 2)}"
+                      for r in result["runs"] if r["generator"] == generator)
     assert rows and all(r["pass"] for r in rows), table

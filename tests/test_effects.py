@@ -12,7 +12,7 @@ from robots.effects import EFFECTS, effect_names, get_effect, low_pass, motion_d
 from robots.effects.base import ModelState, SampleContext
 from robots.errors import ModelInputError
 
-NAMES = ["gravity", "tendon_friction", "tendon_elasticity", "axial_compression", "backlash", "creep",
+NAMES = ["gravity", "tendon_friction", "tendon_elasticity", "axial_compression", "backlash", "creep", "drive_damping",
          "calibration_offset", "hyperelastic"]
 
 

@@ -89,7 +89,7 @@ def test_adapters_declare_their_spec_and_options():
 
 def test_effect_order_is_the_screening_order():
     assert list(EFFECTS) == ["gravity", "tendon_friction", "tendon_elasticity", "axial_compression", "backlash",
-                             "creep", "calibration_offset", "hyperelastic"]
+                             "creep", "drive_damping", "calibration_offset", "hyperelastic"]
     assert len({cls.rank for cls in EFFECTS.values()}) == len(EFFECTS)
 
 

@@ -110,6 +110,19 @@ def matched_pairs(prep: Prepared, rows: np.ndarray | None = None, limit: int = 2
     return out
 
 
+def speed_spread(ctx) -> float:
+    """90th / 10th percentile of the command speed (largest actuator, per unit range and second)
+    over moving samples, never across a trial start: rate-dependent effects need several speeds to
+    be told from offsets along the path (0 with fewer than 10 moving samples)."""
+    U = (ctx.u - ctx.rest) / ctx.span
+    change, dt = np.max(np.abs(np.diff(U, axis=0)), axis=1), np.diff(ctx.t)
+    within = np.ones(len(change), dtype=bool)
+    within[np.asarray(ctx.starts, dtype=int)[np.asarray(ctx.starts) > 0] - 1] = False
+    keep = within & (change > HOLD_TOL) & (dt > 0)
+    speed = change[keep] / dt[keep]
+    return float(np.percentile(speed, 90) / np.percentile(speed, 10)) if speed.size >= 10 else 0.0
+
+
 def protocol_features(prep: Prepared) -> dict:
     """Protocol facts for coverage: what the commands and mounts exercised."""
     ctx = prep.ctx
@@ -141,6 +154,7 @@ def protocol_features(prep: Prepared) -> dict:
         "near_zero_fraction": float(np.mean(prep.magnitude < 0.05)),
         "co_pull_fraction": float(np.mean(pulled >= 2)),
         "amplitude_levels": int(levels.size),
+        "speed_spread": speed_spread(ctx),
         "duration_s": float(sum(ctx.t[b - 1] - ctx.t[a] for a, b in ctx.segments())),
     }
 

@@ -275,7 +275,9 @@ def backward(fitter: Fitter, stages: list[Stage], tried: list[Trial], floor: flo
     changed = False
     for e in list(reversed(accepted)):
         keep = [f for f in final.effects if f is not e]
-        st = fitter.fit(keep, fitter.start(keep, final.x), label=f"check -{e.name}")
+        # the model without the last accepted effect is the stage before it, already fitted
+        st = next((s for s in stages if s.names == [f.name for f in keep]), None) or \
+            fitter.fit(keep, fitter.start(keep, final.x), label=f"check -{e.name}")
         r_wo = fitter.residuals(st, "val")
         cons = _consistency(r_wo, r_final, val_trials)
         if not _passes(_mse(r_wo), _mse(r_final), F, cons):

@@ -77,7 +77,13 @@ SEPARATE = {frozenset(("backlash", "tendon_friction")): "minor loops at two load
                                                      "friction sticks)",
             frozenset(("tendon_elasticity", "axial_compression")): "a marker at each section end under common-mode "
                                                                     "pulls (compression shortens, stretch bends less)",
-            frozenset(("gravity", "calibration_offset")): "a second mount (gravity turns with it, zero offsets do not)"}
+            frozenset(("gravity", "calibration_offset")): "a second mount (gravity turns with it, zero offsets do not)",
+            frozenset(("creep", "drive_damping")): "holds after fast and slow ramps (creep keeps moving beyond the "
+                                                   "command, a damped drive catches up with it from behind)",
+            frozenset(("backlash", "drive_damping")): "ramps at two speeds (a drive lag grows with the speed, a dead "
+                                                      "band does not)",
+            frozenset(("tendon_friction", "drive_damping")): "ramps at two speeds (a drive lag grows with the "
+                                                             "speed, a friction band does not)"}
 
 
 def separating_experiment(names: list[str]) -> str | None:

@@ -25,6 +25,8 @@ backlash                gear play with a tanh-soft engagement on the drive (disp
                         in m; tension: an additive dead band of the transmitted tension)
 creep                   a Maxwell chain of two time constants on the tension that bends
 calibration_offset      per-tendon encoder (or load-cell) zero
+drive_damping           a viscous drive b dy/dt = k (x - y), integrated by implicit Euler on
+                        a grid ``SUBSTEPS`` x finer than the samples (time constant 0.6-1.2 s)
 (outside: ``tether``)   an elastic cord pulling the tip towards an anchor
 (outside: ``drift``)    a slow temperature-like drift of every tendon zero
 ======================  ==============================================================
@@ -50,10 +52,11 @@ import numpy as np
 from planner.datasets.format import Dataset, Marker, Meta, Mount, Trial, write_dataset
 from planner.validation import diagnosis_generator as disk
 
-EFFECTS = disk.EFFECTS
+EFFECTS = disk.EFFECTS + ("drive_damping",)
 OUTSIDE = ("tether", "drift")
 TENSION_EFFECTS = tuple(e for e in EFFECTS if e != "tendon_elasticity")   # a tension drive has no stretch
 DT = 0.25                    # s, sample interval
+SUBSTEPS = 8                 # implicit-Euler steps a sample for the viscous drive
 STRIDE = 4                   # rod solves every STRIDE samples along straight ramps; markers interpolated
 T_MAX = 55.0                 # N, below the description's max_tension
 TENDON_TOL = 2e-8            # m, tendon fixed point: the tip moves ~100 x a tendon error (0.002 mm)
@@ -151,6 +154,21 @@ def soft_play(x: np.ndarray, width: np.ndarray) -> np.ndarray:
     return y
 
 
+def viscous_drive(x: np.ndarray, tau: float) -> np.ndarray:
+    """A drive with viscous damping b in series with its stiffness k (tau = b / k): b dy/dt = k (x - y),
+    by implicit Euler on SUBSTEPS sub-intervals of each sample (x linear in between), from the
+    trial's first sample at rest."""
+    h = DT / SUBSTEPS
+    y = np.empty_like(x)
+    y[0] = x[0]
+    for k in range(1, len(x)):
+        yk = y[k - 1]
+        for j in range(1, SUBSTEPS + 1):
+            yk = (yk + h / tau * (x[k - 1] + (x[k] - x[k - 1]) * j / SUBSTEPS)) / (1.0 + h / tau)
+        y[k] = yk
+    return y
+
+
 def dahl(v: np.ndarray, mu: float, floor: float, sigma: float = 2.0) -> np.ndarray:
     """Dahl friction force driven by ``v`` (a tension-like stream, N): dF/dv = sigma (1 - F sgn(dv)
     / Fc) with the Coulomb level Fc = mu max(v, 0) + floor (a band that grows with load)."""
@@ -199,6 +217,7 @@ class Truth:
     creep: tuple = ()
     tether: float = 0.0
     drift: np.ndarray | None = None
+    damping: float = 0.0
 
 
 def make_truth(case: Case, rng: np.random.Generator) -> Truth:
@@ -225,6 +244,8 @@ def make_truth(case: Case, rng: np.random.Generator) -> Truth:
             tr.zero = np.repeat(common, 3) + rng.normal(0, 0.03 * unit, 6)
         elif e == "tether":
             tr.tether = rng.uniform(1.0, 2.0)
+        elif e == "drive_damping":
+            tr.damping = rng.uniform(0.6, 1.2)
         elif e == "drift":
             tr.drift = rng.uniform(0.5, 0.9, 6) * unit * rng.choice([-1.0, 1.0])
         else:
@@ -283,6 +304,8 @@ def _drive(case: Case, truth: Truth, u: np.ndarray, t: np.ndarray) -> np.ndarray
         x = x + truth.drift * (1 - np.exp(-t / 90.0))[:, None]
     if truth.play is not None:
         x = soft_play(x, truth.play)
+    if truth.damping:
+        x = viscous_drive(x, truth.damping)
     return x
 
 
@@ -377,6 +400,8 @@ def simulate(case: Case, out: str | Path) -> Path:
 # the case set
 
 SEED_BASE = {"tuning": 300000, "test": 400000}
+#: the --quick subset: the tension dead band, tendon stretch and creep (misses of issue 14) and a drift
+QUICK = ("tension-backlash", "displacement-tendon_elasticity", "displacement-creep", "displacement-drift")
 PAIRS = {"tension": (("gravity", "tendon_friction"), ("backlash", "creep")),
          "displacement": (("tendon_elasticity", "creep"), ("axial_compression", "creep"))}
 
@@ -397,7 +422,5 @@ def case_set(role: str = "test", quick: bool = False, replicates: int = 2) -> li
             cases += [Case(f"{role}-{act}-none-{r}", (), act, seed + 30000, role),
                       Case(f"{role}-{act}-{OUTSIDE[m]}-{r}", (OUTSIDE[m],), act, seed + 40000, role)]
     if quick:
-        singles = [c for c in cases if len(c.effects) == 1 and c.effects[0] in EFFECTS and c.name.endswith("-0")]
-        # the tension dead band, tendon stretch and creep (the misses of issue 14) and a drift
-        return [singles[i] for i in (3, 8, 11)] + [c for c in cases if c.effects == ("drift",)][:1]
+        return [c for c in cases if c.name in {f"{role}-{name}-0" for name in QUICK}]
     return cases

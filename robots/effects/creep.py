@@ -1,7 +1,16 @@
 """``creep``: viscoelastic drift. After a change of command the robot keeps moving the same way
-for a while (backbone or tendon creep). The actuation the mechanics feels is the command plus a
-share ``amplitude`` of its first-order lag with time constant ``tau`` (a single exponential
-kernel; each trial starts from rest)."""
+for a while (backbone or tendon creep). Real polymers, sheaths and silicone do not relax with one
+time constant but with a spectrum of them (a Maxwell chain): the actuation the mechanics feels is
+the command plus a share ``amplitude`` of its lag through a *box spectrum* of first-order lags
+whose time constants are spread log-uniformly over ``breadth`` decades either side of ``tau``
+(``CHAIN`` elements of equal weight). Over that range the response grows about linearly in log
+time (the log-time creep of polymers); ``breadth`` = 0 is the single exponential. Each trial starts
+from rest.
+
+Confusions: a tracker lagging the commands also looks like a slow response, but it only shifts the
+samples (the nominal fit's ``reg_delay``) and never keeps the robot moving during a hold; a
+viscous drive (``drive_damping``) lags *behind* the command and approaches it from below, creep
+overshoots it (``amplitude`` > 0): holds after fast and slow ramps separate them."""
 
 from __future__ import annotations
 
@@ -11,6 +20,10 @@ import numpy as np
 
 from robots.effects.base import Effect, ModelState, SampleContext, low_pass
 from robots.models.base import ParamSpec
+
+CHAIN = 5            # lags in the box spectrum
+BREADTH = 1.0        # decades either side of tau, at most
+START_BREADTH = 0.5  # the nominal spread (with amplitude 0 it changes nothing; at 0 its derivative vanishes)
 
 
 def _tau_bounds(ctx: SampleContext) -> tuple[float, float]:
@@ -22,9 +35,14 @@ def _tau_bounds(ctx: SampleContext) -> tuple[float, float]:
     return max(0.5 * step, 1e-3), max(2.0 * longest, 5.0 * step)
 
 
+def spectrum(tau: float, breadth: float) -> np.ndarray:
+    """The chain's time constants (s): log-uniform over tau 10^(+-breadth)."""
+    return tau * 10.0 ** (breadth * np.linspace(-1.0, 1.0, CHAIN))
+
+
 class Creep(Effect):
     name = "creep"
-    summary = "viscoelastic drift: command plus a share of its exponential lag"
+    summary = "viscoelastic drift: command plus a share of its lag through a spectrum of time constants"
     order = 40
     rank = 60
     memory = True
@@ -32,7 +50,9 @@ class Creep(Effect):
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
         lo, hi = _tau_bounds(ctx)
         return {"amplitude": ParamSpec(0.0, 0.0, 1.0, "1", doc="final extra response per unit of command"),
-                "tau": ParamSpec(math.sqrt(lo * hi), lo, hi, "s", doc="creep time constant")}
+                "tau": ParamSpec(math.sqrt(lo * hi), lo, hi, "s", doc="central creep time constant"),
+                "breadth": ParamSpec(START_BREADTH, 0.0, BREADTH, "decades",
+                                     doc="half-width of the log-uniform spectrum of time constants")}
 
     def calibration_start(self, name: str, spec: ParamSpec) -> float:
         """The amplitude starts at 5 % (at zero the time constant is invisible)."""
@@ -43,11 +63,17 @@ class Creep(Effect):
         lo, hi = _tau_bounds(ctx)
         return [{"amplitude": 0.0, "tau": float(t)} for t in np.geomspace(lo * 2.0, hi / 2.0, 4)]
 
+    def identified(self, ok: dict[str, bool]) -> bool:
+        """The amplitude must be pinned down, and the time scale: the central time constant, or for
+        a broad spectrum (whose centre is loose: it trades off against the spread) the spread."""
+        return ok.get("amplitude", False) and (ok.get("tau", False) or ok.get("breadth", False))
+
     def input(self, u: np.ndarray, ctx: SampleContext, p: dict, state: ModelState) -> np.ndarray:
         a = float(p["amplitude"])
         if a == 0.0:
             return u
-        lag = low_pass(u - ctx.rest, ctx.t, float(p["tau"]), ctx.starts, np.zeros(ctx.n))
+        taus = spectrum(float(p["tau"]), float(p.get("breadth", 0.0)))[:, None]     # (CHAIN, 1): one pass
+        lag = low_pass((u - ctx.rest)[:, None], ctx.t, taus, ctx.starts, 0.0).mean(axis=1)
         return u + a * lag
 
     def excitation(self, ctx: SampleContext, features: dict) -> tuple[float, str]:

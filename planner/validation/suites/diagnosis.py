@@ -26,7 +26,11 @@ effects are named, ambiguity sets holding the truth; plus a weak protocol judged
 from __future__ import annotations
 
 import tempfile
+import time
+from concurrent.futures import ProcessPoolExecutor
+from itertools import zip_longest
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
@@ -37,8 +41,9 @@ from planner.validation import independent_generator as indep
 SUITE = "diagnosis"
 SUMMARY = "sim-to-real diagnosis on withheld-effect recordings of two generators, test seeds (issue 14 targets)"
 GENERATORS = {"disk": disk, "independent": indep}
-LIBRARY = set(disk.EFFECTS)
+LIBRARY = set(disk.EFFECTS) | set(indep.EFFECTS)     # the independent one adds a viscous drive
 WITHIN = 1.3              # after / floor counted as closed
+ROLES = ("test", "tuning")
 SHOWN = 2.0               # a weak protocol shows an effect when its signature exceeds this x the floor
 
 
@@ -47,8 +52,11 @@ def diagnose_case(generator: str, c, root: str | Path) -> dict:
     from planner.diagnosis import diagnose
 
     mod = GENERATORS[generator]
+    t0 = time.process_time()
     try:
-        d = diagnose(mod.simulate(c, Path(root) / c.name)).data
+        path = mod.simulate(c, Path(root) / c.name)
+        t1 = time.process_time()
+        d = diagnose(path).data
     except Exception as exc:                     # counted as a wrong answer, never as "no claim"
         return {"generator": generator, "case": c.name, "seed": c.seed, "role": c.role, "truth": sorted(c.effects),
                 "protocol": c.protocol, "found": ["<error>"], "confident": [], "ambiguity_sets": [],
@@ -64,7 +72,8 @@ def diagnose_case(generator: str, c, root: str | Path) -> dict:
            "not_excited": list(d["coverage"].get("not_excited", [])),
            "before_m": d["baseline"]["heldout_rmse_m"], "after_m": d["residual_rmse_m"],
            "floor_m": c.noise_floor_m, "diagnosis_floor_m": d["baseline"]["noise_floor_m"],
-           "after_over_floor": d["residual_rmse_m"] / c.noise_floor_m}
+           "after_over_floor": d["residual_rmse_m"] / c.noise_floor_m,
+           "cpu_s": {"simulate": t1 - t0, "diagnose": time.process_time() - t1}}
     if c.protocol == "weak":
         row["signature_m"] = mod.signature_m(c, Path(root) / "signatures")
     return row
@@ -79,9 +88,10 @@ def _json_safe(x: float) -> float | None:
     return x if x is None or np.isfinite(x) else None
 
 
-def statistics(rows: list[dict]) -> dict:
-    """The issue-14 rates over rows of one generator (test rows only)."""
-    rows = [r for r in rows if r["role"] == "test"]
+def statistics(rows: list[dict], role: str = "test") -> dict:
+    """The issue-14 rates over rows of one generator (rows of ``role`` only: the test seeds unless
+    whoever tunes asks for the tuning ones)."""
+    rows = [r for r in rows if r["role"] == role]
     rich = [r for r in rows if r["protocol"] == "rich"]
     single = [r for r in rich if len(r["truth"]) == 1 and r["truth"][0] in LIBRARY]
     pairs = [r for r in rich if len(r["truth"]) == 2]
@@ -134,25 +144,73 @@ def target_rows(generator: str, stats: dict) -> list[dict]:
                f"({c['weak']} cases)", s["weak_disagreements"], "cases", 0.0, "lower")] if c["weak"] else [])
 
 
-def recordings(quick: bool = False) -> list[tuple[str, object]]:
-    """(generator, case) of the test seeds, both generators (quick: a subset across both)."""
-    return [(g, c) for g, mod in GENERATORS.items() for c in mod.case_set("test", quick=quick)]
+def recordings(quick: bool = False, seeds: str = "test") -> list[tuple[str, object]]:
+    """(generator, case) of one seed set (``test``, or ``tuning`` for whoever tunes thresholds),
+    both generators (quick: a subset across both)."""
+    if seeds not in ROLES:
+        raise ValueError(f"seeds {seeds!r}: one of {', '.join(ROLES)}")
+    return [(g, c) for g, mod in GENERATORS.items() for c in mod.case_set(seeds, quick=quick)]
 
 
-def run(progress_factory=None, quick: bool = False) -> dict:
-    todo = recordings(quick)
+def _diagnose_in(job: tuple) -> dict:
+    g, c, root = job
+    return diagnose_case(g, c, root)
+
+
+def run(progress_factory=None, quick: bool = False, seeds: str = "test", jobs: int = 1,
+        on_row: Callable[[dict], None] | None = None) -> dict:
+    """The suite; ``jobs`` > 1 diagnoses that many recordings at once (separate processes), the two
+    generators interleaved (so a run cut short still covers both); ``on_row`` sees each row as it
+    comes."""
+    todo = recordings(quick, seeds)
     bar = progress_factory(len(todo), "diagnosis recordings") if progress_factory else None
-    rows = []
+    by_gen = [[(k, g, c) for k, (g, c) in enumerate(todo) if g == name] for name in GENERATORS]
+    order = [item for group in zip_longest(*by_gen) for item in group if item is not None]
     with tempfile.TemporaryDirectory(prefix="crp-diagnosis-") as tmp:
-        for g, c in todo:
-            rows.append(diagnose_case(g, c, tmp))
-            if bar:
-                bar.update(1, c.name)
+        work = [(g, c, Path(tmp) / f"{g}-{k}") for k, g, c in order]
+        pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
+        rows = []
+        try:
+            for row in (pool.map(_diagnose_in, work) if pool else map(_diagnose_in, work)):
+                rows.append(row)
+                if on_row:
+                    on_row(row)
+                if bar:
+                    bar.update(1, row["case"])
+        finally:
+            if pool:
+                pool.shutdown()
+    rows = [row for _, row in sorted(zip([k for k, _, _ in order], rows), key=lambda kr: kr[0])]
     if bar:
         bar.close()
     cases, stats = [], {}
     for g in GENERATORS:
-        stats[g] = statistics([r for r in rows if r["generator"] == g])
+        stats[g] = statistics([r for r in rows if r["generator"] == g], seeds)
         cases += target_rows(g, stats[g])
-    return suite_result(SUITE, cases, runs=rows, statistics=stats, quick=quick,
+    return suite_result(SUITE, cases, runs=rows, statistics=stats, quick=quick, seed_set=seeds,
                         seeds={g: sorted(r["seed"] for r in rows if r["generator"] == g) for g in GENERATORS})
+
+
+def main(argv: list[str] | None = None) -> None:
+    """``python -m planner.validation.suites.diagnosis --seeds tuning [--quick]``: the suite on the
+    tuning seeds (``crp validate diagnosis`` always reports the test seeds), JSON on stdout."""
+    import argparse
+    import json
+
+    ap = argparse.ArgumentParser(prog="python -m planner.validation.suites.diagnosis", description=main.__doc__)
+    ap.add_argument("--seeds", choices=ROLES, default="tuning")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--jobs", type=int, default=1, help="recordings diagnosed at once")
+    ap.add_argument("--rows", type=Path, help="append each row to this JSON-lines file as it comes")
+    args = ap.parse_args(argv)
+
+    def on_row(row: dict) -> None:
+        with args.rows.open("a") as fh:
+            fh.write(json.dumps(row, default=float) + "\n")
+
+    result = run(quick=args.quick, seeds=args.seeds, jobs=args.jobs, on_row=on_row if args.rows else None)
+    print(json.dumps(result, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()
