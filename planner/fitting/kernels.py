@@ -8,9 +8,13 @@ at fixed arc lengths with their derivatives with respect to the *roles* the diag
   (the command enters as q + z). Under tension control it runs in the soft-spring limit: a tendon of
   stiffness k stretched by T / k pulls with T whatever the bend (the bend changes the tension by
   k r theta, 1e-4 N for k = 0.1 N/m), so the same fast solver serves both actuation modes.
+* :class:`MarkerKernel`: any other model that declares ``marker_frames`` (Cosserat: batched
+  shooting with exact implicit-function sensitivities): the roles are mapped onto its packed
+  parameters (:data:`ROLE_PARAMETERS`), the actuation derivative is the trailing block of its
+  derivative columns.
 * :class:`GenericKernel`: any model through ``forward(u, params=..., gravity=...)`` per sample
   (``gravity`` where the model's capabilities declare it; its ``stiffness_parameter`` is the
-  stiffness role) and finite differences (Cosserat, PRBM, pneumatic); accurate but slow, for small datasets.
+  stiffness role) and finite differences (PRBM, pneumatic); accurate but slow, for small datasets.
 """
 
 from __future__ import annotations
@@ -25,6 +29,10 @@ from robots.errors import ModelInputError
 #: a compliance (m/N) starts at zero and moves by 1e-4 of its range
 ROLE_ORIGIN = {"tendon_compliance": (0.0, 1e-7)}
 DEFAULT_MODELS = {"pneumatic": "pneumatic"}   # robot kind -> diagnosis model (tendon robots: PccKernel)
+#: role -> the model parameter it acts on in :class:`MarkerKernel` (the stiffness role: the model's
+#: ``stiffness_parameter``, scaling its nominal; the compliance role: ``tendon_stiffness`` in series)
+ROLE_PARAMETERS = {"tendon_angle": "tendon_angle_offset", "gravity": "gravity", "tendon_compliance": "tendon_stiffness",
+                   "tendon_hardening": "tendon_hardening"}
 
 
 @dataclass
@@ -193,6 +201,119 @@ def _pieces(robot, max_piece: float):
     return with_tendons(robot, extra, f"{robot.name}-pieces"), np.array(piece_of)
 
 
+class MarkerKernel:
+    """A model with the ``marker_frames`` capability on a batch (see the module doc): one call per
+    gravity group, warm-started from the last call of the same block, exact derivatives."""
+
+    fast = True
+
+    def __init__(self, robot, model, stations: list[float]) -> None:
+        self.robot = robot
+        self.model = model
+        self.name = model.name
+        self.actuation = model.actuation
+        self.stations = tuple(float(s) for s in stations)
+        self.n = model.n_actuators
+        self.specs = specs = model.parameters()
+        self.slices, k = {}, 0
+        for name, spec in specs.items():
+            self.slices[name] = slice(k, k + spec.size)
+            k += spec.size
+        self.n_params = k
+        self.stiff_name = model.stiffness_parameter
+        if self.stiff_name not in specs:
+            raise ModelInputError(f"model '{model.name}' declares no stiffness parameter; the diagnosis fits one")
+        self.m = specs[self.stiff_name].size
+        self.nominal = {name: np.broadcast_to(np.asarray(spec.nominal, float), (spec.size,)).copy()
+                        for name, spec in specs.items()}
+        self._warm: dict = {}
+
+    def assumptions(self) -> list[dict[str, str]]:
+        """None declared: the model takes the description as it is."""
+        return []
+
+    def role_sizes(self) -> dict[str, int]:
+        sizes = {"stiffness_scale": self.m}
+        for role, name in ROLE_PARAMETERS.items():
+            spec = self.specs.get(name)
+            if spec is None or (role == "gravity" and spec.size != 3) or \
+                    (role in ("tendon_compliance", "tendon_hardening") and self.actuation != "displacement"):
+                continue
+            sizes[role] = {"tendon_angle": self.n, "gravity": 3}.get(role, 1)
+        return sizes
+
+    def tendon_stiffness(self, values: dict) -> np.ndarray:
+        """Per-tendon stiffness (N/m) used, for stretch = T / k (infinite without one)."""
+        if "tendon_compliance" not in self.role_sizes():
+            return np.full(self.n, np.inf)
+        k = series_stiffness(self.nominal["tendon_stiffness"], float(values.get("tendon_compliance", 0.0)))
+        return np.broadcast_to(k, (self.n,)) if k.size in (1, self.n) else np.full(self.n, float(k.mean()))
+
+    def _params(self, values: dict) -> dict:
+        sizes = self.role_sizes()
+        out = {self.stiff_name: self.nominal[self.stiff_name] * np.broadcast_to(
+            np.asarray(values.get("stiffness_scale", 1.0), float), (self.m,))}
+        if "tendon_angle" in sizes:
+            out["tendon_angle_offset"] = self.nominal["tendon_angle_offset"] + np.broadcast_to(
+                np.asarray(values.get("tendon_angle", 0.0), float), (self.n,))
+        if "tendon_compliance" in sizes:
+            out["tendon_stiffness"] = series_stiffness(self.nominal["tendon_stiffness"],
+                                                       float(values.get("tendon_compliance", 0.0)))
+        if "tendon_hardening" in sizes:
+            out["tendon_hardening"] = np.full(self.specs["tendon_hardening"].size,
+                                              float(values.get("tendon_hardening", 0.0)))
+        return out
+
+    def evaluate(self, U: np.ndarray, gravity: np.ndarray | None, values: dict, jacobian: bool = False,
+                 key: str = "") -> KernelOut:
+        N, S = U.shape[0], len(self.stations)
+        params = self._params(values)
+        sizes = self.role_sizes()
+        P = np.empty((N, S, 3))
+        R = np.empty((N, S, 3, 3))
+        T = np.zeros((N, self.n))
+        if jacobian:
+            dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
+            dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
+            dPu = np.empty((N, S, 3, self.n))
+            dRu = np.empty((N, S, 3, 3, self.n))
+        sl = self.slices
+        for gi, (rows, g) in enumerate(_groups(gravity, N)):
+            if "gravity" in sizes:
+                params["gravity"] = g
+            wkey = (key, gi, rows.size)
+            Pg, Rg, Dp, Dr, state = self.model.marker_frames(U[rows], self.stations, params,
+                                                             warm=self._warm.get(wkey), jacobian=jacobian)
+            self._warm[wkey] = state
+            P[rows], R[rows] = Pg, Rg
+            T[rows] = U[rows] if self.actuation == "tension" else state.tensions
+            if not jacobian:
+                continue
+            if Dp.shape[-1] != self.n_params + self.n:
+                raise ModelInputError(f"model '{self.name}': marker_frames must return {self.n_params} parameter "
+                                      f"and {self.n} actuator derivative columns, got {Dp.shape[-1]}")
+            nom = self.nominal[self.stiff_name]
+            dP["stiffness_scale"][rows] = Dp[..., sl[self.stiff_name]] * nom
+            dR["stiffness_scale"][rows] = Dr[..., sl[self.stiff_name]] * nom
+            for role in ("tendon_angle", "gravity"):
+                if role in sizes:
+                    dP[role][rows] = Dp[..., sl[ROLE_PARAMETERS[role]]]
+                    dR[role][rows] = Dr[..., sl[ROLE_PARAMETERS[role]]]
+            if "tendon_compliance" in sizes:
+                dk = -params["tendon_stiffness"] ** 2                         # d k / d compliance
+                dP["tendon_compliance"][rows] = (Dp[..., sl["tendon_stiffness"]] @ dk)[..., None]
+                dR["tendon_compliance"][rows] = (Dr[..., sl["tendon_stiffness"]] @ dk)[..., None]
+            if "tendon_hardening" in sizes:
+                dP["tendon_hardening"][rows] = Dp[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
+                dR["tendon_hardening"][rows] = Dr[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
+            dPu[rows] = Dp[..., self.n_params:]
+            dRu[rows] = Dr[..., self.n_params:]
+        out = KernelOut(P, R, T)
+        if jacobian:
+            out.dP, out.dR, out.dPu, out.dRu = dP, dR, dPu, dRu
+        return out
+
+
 class GenericKernel:
     """Any model through ``forward`` per sample; derivatives by central differences."""
 
@@ -313,7 +434,9 @@ class GenericKernel:
 
 
 def make_kernel(robot, actuation: str, stations: list[float], model_name: str | None = None):
-    """The kernel for a dataset: ``pcc-statics`` for tendon robots unless another model is named."""
+    """The kernel for a dataset: ``pcc-statics`` for tendon robots unless another model is named; a
+    named model with the ``marker_frames`` capability gets :class:`MarkerKernel`, any other
+    :class:`GenericKernel`."""
     from robots.models import get_model, model_class
 
     if model_name in (None, "pcc-statics") and model_class("pcc-statics").applies_to(robot) and \
@@ -329,4 +452,6 @@ def make_kernel(robot, actuation: str, stations: list[float], model_name: str | 
     model = get_model(model_name, robot, **options)
     if model.actuation != actuation:
         raise ModelInputError(f"model '{model_name}' takes {model.actuation} but the dataset records {actuation}")
+    if model.capabilities.marker_frames:
+        return MarkerKernel(robot, model, stations)
     return GenericKernel(robot, model, stations)

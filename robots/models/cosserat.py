@@ -464,8 +464,12 @@ class CosseratModel(Model):
     summary = "Cosserat rod with Rucker-Webster tendon coupling (collocation + Newton)"
     unit = "N"
     kinds = ("tendon-rod",)
-    capabilities = Capabilities(inverse=True, gravity=True, loads=True, tendon_displacements=True)
+    capabilities = Capabilities(inverse=True, gravity=True, loads=True, tendon_displacements=True,
+                                marker_frames=True)
     stiffness_parameter = "bending_scale"
+    #: what ``crp calibrate`` fits by default (pcc-statics' set; an instance under displacement
+    #: actuation adds the tendon stiffness and zero offsets, see ``__init__``)
+    calibration_defaults = ("bending_scale", "tendon_angle_offset", "gravity")
     plan_options = MappingProxyType({"actuation": "tension"})   # plan in tensions; displacements follow
 
     def __init__(self, robot, variant: str = "cosserat", actuation: str | None = None, max_step: float | None = None,
@@ -485,6 +489,8 @@ class CosseratModel(Model):
         self.variant = variant
         self.actuation = actuation
         self.unit = "N" if actuation == "tension" else "m"
+        if actuation == "displacement":
+            self.calibration_defaults = type(self).calibration_defaults + ("tendon_stiffness", "tendon_zero")
         self.scheme = CollocationScheme(degree, family)
         self.max_step = max_step or robot.length / 8.0
         self.slack_smoothing = slack_smoothing
@@ -493,6 +499,7 @@ class CosseratModel(Model):
         self._last: dict[tuple, Solution] = {}
         self._active: np.ndarray | None = None  # QP active set of the last inverse step
         self._sqp_lu: dict[tuple, Any] = {}      # last factorisation the inverse used, per problem
+        self._batch: dict[tuple, Any] = {}       # batched shooting functions per set of stations (marker_frames)
         prob = self.problem(tuple(load_stations))
         if compiled != "off":
             prob.compiled = load_compiled(prob.tr, prob.P.size, prob.code_key(), compiled == "on", _note)
@@ -537,6 +544,9 @@ class CosseratModel(Model):
             "tendon_angle_offset": ParamSpec(0.0, -0.5, 0.5, "rad", n_t, "routing angle error per tendon"),
             "tendon_offset_scale": ParamSpec(1.0, 0.5, 1.5, "", n_t, "routing radius error per tendon"),
             "gravity_scale": ParamSpec(1.0, 0.0, 5.0, "", 1, "scales rod and disk weight"),
+            "gravity": ParamSpec(tuple(float(g) for g in (self.robot.gravity if self.use_gravity else (0, 0, 0))),
+                                 -20.0, 20.0, "m/s^2", 3, "gravity in the base frame (fitted when the mount is "
+                                 "unknown; its norm absorbs a wrong mass); gravity_scale multiplies it"),
         }
         if self.actuation == "displacement":
             k0 = self.problem().nominal_params()[self.problem().P["k"]]
@@ -581,6 +591,8 @@ class CosseratModel(Model):
         P = prob.P
         p = p.copy()
         known = set(self.parameters())
+        if "gravity" in params:   # before gravity_scale, which multiplies it
+            p[P["gravity"]] = np.asarray(params["gravity"], dtype=float)
         for name, value in params.items():
             if name not in known:
                 raise ModelInputError(f"cosserat parameter '{name}' unknown; known: {', '.join(sorted(known))}")
@@ -688,6 +700,21 @@ class CosseratModel(Model):
                       "tendon_displacements": prob.tendon_shortening(sol.w, sol.p).tolist(),
                       "continuation_steps": sol.continuation}
         return shape
+
+    def marker_frames(self, U, stations, params: dict | None = None, warm=None, jacobian: bool = False):
+        """All rows of U at once by shooting on the same rod equations
+        (:mod:`robots.models.cosserat_batch`, compiled once per robot and set of stations): positions
+        (N, S, 3) and frames (N, S, 3, 3) at arc lengths ``stations``; with ``jacobian`` their exact
+        derivatives with respect to the packed parameters (order of :meth:`parameters`) followed by
+        one column per actuator; the state returned warm-starts the next call. No external loads;
+        gravity is the ``gravity`` parameter."""
+        from robots.models.cosserat_batch import BatchRod
+
+        key = tuple(float(s) for s in stations)
+        if key not in self._batch:
+            self._batch[key] = BatchRod(self, key)
+        rod = self._batch[key]
+        return rod.frames(U, rod.pack(params), warm, jacobian)
 
     def tip(self, u, **options) -> np.ndarray:
         prob, sol = self.solve(u, **{k: v for k, v in options.items() if k in ("loads", "gravity", "params")})
