@@ -56,10 +56,15 @@ DISK_PITCH = 0.02
 # known misses: (model, case) -> why (the suite reports them as failing cases; the tests xfail them)
 KNOWN_MISSES = {
     ("prbm", "l1 (tip moment)"): (
-        "the peer's extended PRB bends the three joints of each subsegment in one plane (one phi per "
-        "subsegment, set by a perpendicularity condition, not by energy) while the product's joints bend "
-        "about two axes each; under the 3-axis 0.17 N m tip moment the peer's PRB is itself 5.6 % of length "
-        "from the peer's Cosserat, the product's PRB 0.7 % (0.17 % with continuous tendons)"),
+        "the peer's extended PRB (Rao 2021 eqs. 48, 52-54, 58) bends the three joints of a subsegment in one "
+        "plane, set by the perpendicularity condition (52-53) at the subsegment's base, and balances only the "
+        "moment about each joint's bending axis: at its l1 solution the moment about the joints' in-plane axis "
+        "(no spring there; the 0.1 N m tip torsion turned into the bent links) is up to 0.024 N m, mean 0.006, "
+        "beside bending moments of 0.17 N m. A re-derivation of the peer's equations reproduces its l1 tip to "
+        "0.014 % of length; without its eq. 58 (disk-normal tendon force removed) it moves 1.1 %, so the plane "
+        "restriction, not eq. 58, is the gap. The product's joints bend about two axes (every moment component "
+        "balanced): its PRB is 0.7 % of length from the peer's Cosserat (0.17 % with continuous tendons), the "
+        "peer's PRB 5.6 %; the peer's one-plane joints are no variant of the product's potential-based chain"),
 }
 
 
