@@ -405,16 +405,18 @@ class RodProblem:
         h = np.diff(self.mesh)
         weights = (h[:, None] * self.quad[None, :]).reshape(-1)
         r = p[P["r"]] / L
+        # all tendons at once (tendon, node, component): the same operations as one by one
+        phase = p[P["theta"]][:, None] + (self.twist * L)[:, None] * s_c[None, :]
+        cos, sin, zero = np.cos(phase), np.sin(phase), np.zeros_like(phase)
+        ri = r[:, None, None] * np.stack([cos, sin, zero], axis=-1)
+        dri = (r * self.twist * L)[:, None, None] * np.stack([-sin, cos, zero], axis=-1)
+        rate = np.linalg.norm(v[None] + np.cross(u[None], ri) + dri, axis=-1)
+        active = (s_c[None, :] * L < self.ends[:, None]).astype(float)
+        lengths = np.sum(weights[None, :] * rate * active, axis=1) * L
         out = np.zeros(self.n_t)
         for i in range(self.n_t):
-            phase = p[P["theta"]][i] + self.twist[i] * L * s_c
-            ri = r[i] * np.column_stack([np.cos(phase), np.sin(phase), np.zeros_like(phase)])
-            dri = r[i] * self.twist[i] * L * np.column_stack([-np.sin(phase), np.cos(phase), np.zeros_like(phase)])
-            rate = np.linalg.norm(v + np.cross(u, ri) + dri, axis=1)
-            active = (s_c * L < self.ends[i]).astype(float)
-            length = float(np.sum(weights * rate * active)) * L
             rest = self.ends[i] * math.sqrt(1 + (p[P["r"]][i] * self.twist[i]) ** 2)
-            out[i] = rest - length
+            out[i] = rest - float(lengths[i])
         return out
 
     def tensions(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
