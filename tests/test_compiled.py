@@ -182,3 +182,22 @@ def test_compiled_inverse_without_compiler(tmp_path, monkeypatch):
         model.problem().load_compiled_sqp(required=True)
     result = model.inverse(TipTarget(CIRCLE[0], free_axes=(2,)))
     assert result.status == "ok" and result.stats["path"] == "fallback"
+
+
+@pytest.mark.slow  # plans the six presets twice; the first run compiles seed001-tdcr's libraries (minutes)
+@needs_compiler
+@pytest.mark.parametrize("preset", ["horizontal", "vertical", "diagonal", "circle", "square", "s-shape"])
+def test_compiled_plan_matches_fallback_seed001_presets(preset):
+    from planner.pipeline import plan
+    from planner.request import PlanRequest
+
+    request = {"robot": "seed001-tdcr", "path": preset}
+    fallback = plan(PlanRequest.from_dict(request))
+    compiled = plan(PlanRequest.from_dict({**request, "model_options": {"compiled": "on"}}))
+    assert fallback.meta["inverse_statics_path"] == "fallback"
+    assert compiled.meta["inverse_statics_path"] == "compiled"
+    assert compiled.time.shape == fallback.time.shape
+    assert compiled.duration == pytest.approx(fallback.duration, rel=1e-9)
+    assert np.max(np.abs(compiled.efforts - fallback.efforts)) < 1e-7           # N
+    assert np.max(np.abs(compiled.positions - fallback.positions)) < 1e-10      # m of tendon
+    assert np.max(np.abs(compiled.tip_predicted - fallback.tip_predicted)) < 1e-9  # m

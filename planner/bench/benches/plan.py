@@ -1,8 +1,11 @@
 """``crp bench plan``: wall time to plan the 20 s seed-001 circle at 100 Hz with the Cosserat
 model, broken into inverse statics, time law (TOPPRA) and prediction, beside a baseline in the same
 run: the same inverse statics done by scipy single shooting (least squares over base wrench and
-tensions), timed on a few path points and projected to the whole path. Also the QP fast path:
-re-targeting 1, 5 and 10 mm away with one OSQP correction vs the full nonlinear inverse."""
+tensions), timed on a few path points and projected to the whole path, and by CasADi + IPOPT (one
+NLP per point). The same plan with the compiled solvers (``model_options.compiled = "auto"``,
+compiling the libraries first when absent: minutes, once per robot) is timed beside it, alternating;
+``path`` says which path its inverse statics ran. Also the QP fast path: re-targeting 1, 5 and
+10 mm away with one OSQP correction vs the full nonlinear inverse."""
 
 from __future__ import annotations
 
@@ -64,18 +67,31 @@ def shooting_inverse(model, target: TipTarget, guess: np.ndarray, rtol: float = 
     return sol.x[6:], float(np.linalg.norm(residual(sol.x)[6:6 + len(axes)]) * L / 1e3)
 
 
+def _timed_plans(requests: list[PlanRequest], n: int) -> list[dict]:
+    """``n`` plans of each request, alternating (the same load for all): totals, the pipeline's
+    timings, the last trajectory."""
+    out = [{"totals": [], "inverse_statics_s": [], "time_law_s": [], "prediction_s": [], "traj": plan(r)}
+           for r in requests]  # the first plan builds and caches the model (reported separately below)
+    for _ in range(n):
+        for request, entry in zip(requests, out):
+            t0 = time.perf_counter()
+            entry["traj"] = plan(request)
+            entry["totals"].append(time.perf_counter() - t0)
+            for key in ("inverse_statics_s", "time_law_s", "prediction_s"):
+                entry[key].append(entry["traj"].meta["timings"][key])
+    return out
+
+
 def run(repeats: int | None = None, progress_factory=None) -> dict:
     n = repeats or 3
     request = PlanRequest.from_dict(REQUEST)
-    plan(request)  # builds and caches the model (reported separately below)
-    totals, parts = [], {"inverse_statics_s": [], "time_law_s": [], "prediction_s": []}
-    traj = None
-    for _ in range(n):
-        t0 = time.perf_counter()
-        traj = plan(request)
-        totals.append(time.perf_counter() - t0)
-        for key in parts:
-            parts[key].append(traj.meta["timings"][key])
+    # the same plan with the compiled solvers (cached libraries, else compiled now: minutes, once)
+    compiled_request = PlanRequest.from_dict({**REQUEST, "model_options": {"compiled": "auto"}})
+    fallback, compiled = _timed_plans([request, compiled_request], n)
+    totals, parts, traj = fallback["totals"], fallback, fallback["traj"]
+    path = compiled["traj"].meta["inverse_statics_path"]
+    agreement = float(np.max(np.abs(compiled["traj"].efforts - traj.efforts))) \
+        if compiled["traj"].efforts.shape == traj.efforts.shape else float("inf")
     _, model = load_for_request(request)
     t0 = time.perf_counter()
     load_for_request(PlanRequest.from_dict({**REQUEST, "robot": "seed001-tdcr", "model_options": {"degree": 3}}))
@@ -92,7 +108,17 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         base_times.append(time.perf_counter() - t0)
         base_err.append(err)
     ours_inv = np.median(parts["inverse_statics_s"]) / request.waypoints
+    fast_inv = np.median(compiled["inverse_statics_s"]) / request.waypoints
     base_inv = float(np.median(base_times))
+    # the CasADi + IPOPT baseline: the same inverse as one NLP over the collocation unknowns and
+    # the tensions (what a user of CasADi writes first), warm-started point to point
+    ipopt_times = []
+    guess = traj.efforts[0].copy()
+    for point in pts[:5]:
+        t0 = time.perf_counter()
+        guess = model.inverse(TipTarget(np.nan_to_num(point), free_axes=(2,)), guess=guess, method="ipopt").actuation
+        ipopt_times.append(time.perf_counter() - t0)
+    ipopt_inv = float(np.median(ipopt_times[1:]))
 
     # QP fast path: re-target the mid-path point by 1, 5, 10 mm
     k = len(traj.time) // 2
@@ -118,16 +144,28 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
                figure("  inverse statics along the path (101 points)", parts["inverse_statics_s"], "s"),
                figure("  TOPPRA time law + limit checks", parts["time_law_s"], "s"),
                figure("  model prediction of the tip", parts["prediction_s"], "s"),
+               figure(f"whole plan, {path}", compiled["totals"], "s"),
+               figure(f"  inverse statics along the path, {path}", compiled["inverse_statics_s"], "s"),
+               figure(f"  TOPPRA time law + limit checks, {path}", compiled["time_law_s"], "s"),
+               figure(f"  model prediction of the tip, {path}", compiled["prediction_s"], "s"),
                figure("model build (first plan of a robot in a process)", [build], "s"),
                figure("inverse statics per point", [ours_inv], "ms"),
+               figure(f"inverse statics per point, {path}", [fast_inv], "ms"),
                figure("baseline: scipy-shooting inverse statics per point", base_times, "ms"),
+               figure("baseline: CasADi + IPOPT inverse statics per point (warm)", ipopt_times[1:], "ms"),
                figure("QP correction solve (OSQP, warm object)", qp_times, "ms")]
     projected = base_inv * request.waypoints + np.median(totals) - np.median(parts["inverse_statics_s"])
+    whole, whole_fast = float(np.median(totals)), float(np.median(compiled["totals"]))
     return bench_result(
         BENCH, figures,
-        [ratio("1 s target / whole plan median", 1.0 / float(np.median(totals)), 1.0),
+        [ratio("1 s target / whole plan median", 1.0 / whole, 1.0),
+         ratio(f"0.5 s target / whole plan median, {path}", 0.5 / whole_fast, 1.0),
+         ratio(f"fallback / {path} whole plan", whole / whole_fast),
+         ratio(f"2 ms target / inverse per point, {path}", 2e-3 / fast_inv, 1.0),
          ratio("baseline inverse / ours, per point", base_inv / ours_inv),
-         ratio("projected baseline plan / ours", projected / float(np.median(totals))),
+         ratio(f"IPOPT baseline / {path} inverse, per point", ipopt_inv / fast_inv, 20.0),
+         ratio("projected baseline plan / ours", projected / whole),
          ratio("0.5 ms target / QP correction median", 0.5 / (1e3 * float(np.median(qp_times))), 1.0)],
-        qp_vs_nlp=qp_rows, baseline_tip_error_m=base_err,
+        qp_vs_nlp=qp_rows, baseline_tip_error_m=base_err, path=path,
+        checks={"compiled_vs_fallback_max_tension_diff_N": agreement},
         samples=len(traj.time), duration_s=traj.duration)

@@ -6,11 +6,13 @@ The warm forward solve is measured on both paths where the compiled one is avail
 (``compiled="auto"``: cached library or a C compiler; the first run compiles, about a minute per
 robot, announced on stderr): ``path`` says which ran for the compiled figures, ``compiled`` or
 ``fallback`` (the Python Newton, also measured). The two-section, six-tendon rao2021-tdcr robot
-is measured the same way."""
+is measured the same way, and the warm inverse statics along a circle on both paths
+(``inverse_path``: which ran for the compiled figure)."""
 
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -51,7 +53,6 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     base_times = []
     base_tip = None
     for _ in range(3):
-        import time
         t0 = time.perf_counter()
         prob, res = model.shooting_solve(COLD_TENSIONS, dense=np.array([robot.length]))
         base_times.append(time.perf_counter() - t0)
@@ -62,15 +63,9 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     points = 50
     targets = [TipTarget([-0.04 + 0.03 * math.cos(a), 0.04 + 0.03 * math.sin(a), 0.0], free_axes=(2,))
                for a in np.linspace(0, 2 * math.pi, points, endpoint=False)]
-    guess = model.inverse(targets[0]).actuation
-    inv_times, statuses = [], []
-    for target in targets:
-        import time
-        t0 = time.perf_counter()
-        res = model.inverse(target, guess=guess)
-        inv_times.append(time.perf_counter() - t0)
-        statuses.append(res.status)
-        guess = res.actuation
+    inv_times, statuses, inv_fast, _ = _inverse_circle(model, fast, targets)
+    inverse_path = fast.inverse(targets[0]).stats["path"]
+    inv_diff = float(np.max(np.abs(model.inverse(targets[-1]).actuation - fast.inverse(targets[-1]).actuation)))
     f_cold, f_warm = (figure("forward statics, cold (CC guess, gravity sag)", cold),
                       figure("forward statics, warm", warm))
     f_base = figure("baseline: scipy solve_ivp + root shooting, cold", base_times)
@@ -78,18 +73,37 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     f_fast = figure(f"forward statics, warm, {path}", warm_fast)
     f_rao = figure("forward statics, warm, rao2021-tdcr, fallback", rao_warm)
     f_rao_fast = figure(f"forward statics, warm, rao2021-tdcr, {path}", rao_fast)
+    f_inv_fast = figure(f"inverse statics, warm, per point of a 50-point circle, {inverse_path}", inv_fast)
     return bench_result(
-        BENCH, [f_cold, f_warm, f_base, f_inv, f_fast, f_rao, f_rao_fast],
+        BENCH, [f_cold, f_warm, f_base, f_inv, f_inv_fast, f_fast, f_rao, f_rao_fast],
         [ratio("scipy shooting baseline / forward warm", f_base["median"] / f_warm["median"], 100.0),
          ratio("scipy shooting baseline / forward cold", f_base["median"] / f_cold["median"]),
          ratio("2 ms target / forward warm median", 2.0 / f_warm["median"], 1.0),
          ratio("5 ms target / inverse per point median", 5.0 / f_inv["median"], 1.0),
          ratio(f"fallback / {path} forward warm", f_warm["median"] / f_fast["median"]),
          ratio(f"0.3 ms target / {path} forward warm", 0.3 / f_fast["median"], 1.0),
-         ratio(f"1 ms target / rao2021-tdcr {path} forward warm", 1.0 / f_rao_fast["median"], 1.0)],
-        path=path,
+         ratio(f"1 ms target / rao2021-tdcr {path} forward warm", 1.0 / f_rao_fast["median"], 1.0),
+         ratio(f"fallback / {inverse_path} inverse per point", f_inv["median"] / f_inv_fast["median"]),
+         ratio(f"2 ms target / {inverse_path} inverse per point", 2.0 / f_inv_fast["median"], 1.0)],
+        path=path, inverse_path=inverse_path,
         checks={"baseline_tip_agreement_of_length": agreement, "inverse_ok": statuses.count("ok"),
-                "inverse_points": points, "compiled_vs_fallback_tip_of_length": max(fast_diff, rao_diff)})
+                "inverse_points": points, "compiled_vs_fallback_tip_of_length": max(fast_diff, rao_diff),
+                "compiled_vs_fallback_inverse_tension_N": inv_diff})
+
+
+def _inverse_circle(model, fast, targets: list) -> tuple[list, list, list, list]:
+    """Warm inverse solves along ``targets`` on both models, alternating point by point (the same
+    load for both): times and statuses of ``model``, then of ``fast``."""
+    out = ([], [], [], [])
+    guesses = [m.inverse(targets[0]).actuation for m in (model, fast)]
+    for target in targets:
+        for k, m in enumerate((model, fast)):
+            t0 = time.perf_counter()
+            res = m.inverse(target, guess=guesses[k])
+            out[2 * k].append(time.perf_counter() - t0)
+            out[2 * k + 1].append(res.status)
+            guesses[k] = res.actuation
+    return out
 
 
 def _warm(model, reference, tensions: list, n: int) -> tuple[np.ndarray, float]:
