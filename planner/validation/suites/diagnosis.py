@@ -152,20 +152,36 @@ def recordings(quick: bool = False, seeds: str = "test") -> list[tuple[str, obje
     return [(g, c) for g, mod in GENERATORS.items() for c in mod.case_set(seeds, quick=quick)]
 
 
+def _kind(c) -> str:
+    """single | pair | none | outside | weak, as the statistics count them."""
+    if getattr(c, "protocol", "rich") == "weak":
+        return "weak"
+    if not c.effects:
+        return "none"
+    if not set(c.effects) <= LIBRARY:
+        return "outside"
+    return "single" if len(c.effects) == 1 else "pair"
+
+
 def _diagnose_in(job: tuple) -> dict:
     g, c, root = job
     return diagnose_case(g, c, root)
 
 
 def run(progress_factory=None, quick: bool = False, seeds: str = "test", jobs: int = 1,
-        on_row: Callable[[dict], None] | None = None) -> dict:
-    """The suite; ``jobs`` > 1 diagnoses that many recordings at once (separate processes), the two
-    generators interleaved (so a run cut short still covers both); ``on_row`` sees each row as it
-    comes."""
+        on_row: Callable[[dict], None] | None = None, done: list[dict] = ()) -> dict:
+    """The suite; ``jobs`` > 1 diagnoses that many recordings at once (separate processes), in an
+    order that takes each (generator, kind of case, actuation) in turn (so a run cut short still
+    covers every kind of both); ``on_row`` sees each row as it comes (the result keeps the
+    recordings' order); ``done``: rows of an interrupted run of the same seeds, not run again."""
     todo = recordings(quick, seeds)
     bar = progress_factory(len(todo), "diagnosis recordings") if progress_factory else None
-    by_gen = [[(k, g, c) for k, (g, c) in enumerate(todo) if g == name] for name in GENERATORS]
-    order = [item for group in zip_longest(*by_gen) for item in group if item is not None]
+    groups: dict[tuple, list] = {}
+    for k, (g, c) in enumerate(todo):
+        groups.setdefault((g, _kind(c), getattr(c, "actuation", "displacement")), []).append((k, g, c))
+    order = [item for turn in zip_longest(*groups.values()) for item in turn if item is not None]
+    finished = {(r["generator"], r["case"]): r for r in done}
+    order = [item for item in order if (item[1], item[2].name) not in finished]
     with tempfile.TemporaryDirectory(prefix="crp-diagnosis-") as tmp:
         work = [(g, c, Path(tmp) / f"{g}-{k}") for k, g, c in order]
         pool = ProcessPoolExecutor(max_workers=jobs) if jobs > 1 else None
@@ -180,7 +196,9 @@ def run(progress_factory=None, quick: bool = False, seeds: str = "test", jobs: i
         finally:
             if pool:
                 pool.shutdown()
-    rows = [row for _, row in sorted(zip([k for k, _, _ in order], rows), key=lambda kr: kr[0])]
+    index = {(g, c.name): k for k, (g, c) in enumerate(todo)}
+    rows = sorted(rows + [r for key, r in finished.items() if key in index],
+                  key=lambda r: index[(r["generator"], r["case"])])
     if bar:
         bar.close()
     cases, stats = [], {}
@@ -201,14 +219,18 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--seeds", choices=ROLES, default="tuning")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--jobs", type=int, default=1, help="recordings diagnosed at once")
-    ap.add_argument("--rows", type=Path, help="append each row to this JSON-lines file as it comes")
+    ap.add_argument("--rows", type=Path, help="append each row to this JSON-lines file as it comes; the rows "
+                                              "already there (an interrupted run) are kept and not run again")
     args = ap.parse_args(argv)
+    done = [json.loads(line) for line in args.rows.read_text().splitlines() if line.strip()] \
+        if args.rows and args.rows.exists() else []
 
     def on_row(row: dict) -> None:
         with args.rows.open("a") as fh:
             fh.write(json.dumps(row, default=float) + "\n")
 
-    result = run(quick=args.quick, seeds=args.seeds, jobs=args.jobs, on_row=on_row if args.rows else None)
+    result = run(quick=args.quick, seeds=args.seeds, jobs=args.jobs, on_row=on_row if args.rows else None,
+                 done=done)
     print(json.dumps(result, indent=1, default=float))
 
 
