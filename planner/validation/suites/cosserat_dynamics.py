@@ -85,13 +85,26 @@ def energy_orders(dts=(0.004, 0.002, 0.001), duration: float = 0.4) -> dict:
     return out
 
 
-def convergence_orders(dts=(0.004, 0.002, 0.001, 0.0005), duration: float = 0.1) -> dict:
-    """Observed order of the tip position in dt (successive differences) for the release."""
+FULL_DTS = (0.004, 0.002, 0.001, 0.0005, 0.00025, 0.000125)
+QUICK_DTS = (0.004, 0.002, 0.001, 0.0005)
+
+
+def convergence_orders(dts=FULL_DTS, duration: float = 0.1) -> dict:
+    """Observed order of the tip position in dt for the release, from the successive differences
+    (dt halving): ``order``, the least-squares slope of log2(difference) over all of them, and the
+    three-point orders log2(d_k / d_k+1). The released rod's tip at one instant sums the errors of
+    many modes, which cancel at some dt pairs: for every second-order scheme (the trapezoidal rule
+    too) the three-point orders scatter between 1.0 and 2.9 over 4 to 0.125 ms, the slope is 1.7-1.8
+    (bdf-alpha -0.2: 1.73 over 4-0.5 ms, 1.79 over 4-0.125 ms). Backward Euler's error shrinks
+    monotonically; its check reads the finest three-point order."""
     out = {}
     for label, scheme, alpha in (("bdf-alpha -0.2", "bdf-alpha", -0.2), ("backward euler", "backward-euler", 0.0)):
         tips = np.array(_release_run(scheme, alpha, dts, duration, "tip"))
         diffs = np.linalg.norm(np.diff(tips, axis=0), axis=1)
-        out[label] = {"differences_m": diffs.tolist(), "order": math.log2(diffs[-2] / diffs[-1])}
+        three = [math.log2(a / b) for a, b in zip(diffs[:-1], diffs[1:])]
+        slope = -float(np.polyfit(np.arange(diffs.size), np.log2(diffs), 1)[0])
+        out[label] = {"dts_s": list(dts), "differences_m": diffs.tolist(), "order": slope,
+                      "three_point_orders": three, "finest_three_point_order": three[-1]}
     return out
 
 
@@ -113,7 +126,7 @@ def shooting_step_agreement(name: str = "seed001-tdcr") -> dict:
 def run(progress_factory=None, quick: bool = False) -> dict:
     ramp = slow_ramp()
     energy = energy_orders((0.004, 0.002) if quick else (0.004, 0.002, 0.001))
-    conv = convergence_orders((0.004, 0.002, 0.001) if quick else (0.004, 0.002, 0.001, 0.0005))
+    conv = convergence_orders(QUICK_DTS if quick else FULL_DTS)
     shoot = shooting_step_agreement()
     cases = [
         case("held static equilibrium: largest tip drift over 20 steps", hold_drift(), "of length", 1e-9, "lower"),
@@ -126,12 +139,12 @@ def run(progress_factory=None, quick: bool = False) -> dict:
         case("undamped release, BDF2: observed order of the energy loss", energy["bdf2"]["order"], "", 1.5, "higher"),
         case("undamped release, backward Euler: observed order of the energy loss",
              energy["backward euler"]["order"], "", 0.7, "higher"),
-        case("release, BDF-alpha -0.2: observed order of the tip position in dt", conv["bdf-alpha -0.2"]["order"], "",
-             1.5, "higher"),
+        case("release, BDF-alpha -0.2: observed order of the tip position in dt (slope over all dt halvings)",
+             conv["bdf-alpha -0.2"]["order"], "", 1.5, "higher", dts_s=conv["bdf-alpha -0.2"]["dts_s"]),
         # backward Euler reaches order 1 only once omega dt << 1 for the modes the release excites
         # (0.72 observed over dt = 4..0.5 ms); the check is that it is first-order, not second
-        case("release, backward Euler: observed order of the tip position in dt", conv["backward euler"]["order"], "",
-             0.6, "higher"),
+        case("release, backward Euler: observed order of the tip position in dt (finest three dts)",
+             conv["backward euler"]["finest_three_point_order"], "", 0.6, "higher"),
         case("one time step, collocation vs scipy shooting: tip distance", shoot["tip_of_length"], "of length", 1e-8,
              "lower"),
     ]
