@@ -1,10 +1,12 @@
 /* The reduced-space SQP of CosseratModel.inverse (robots/models/cosserat.py) with its iterations in
- * C: solvers/compiled_sqp.py drives it. Per iteration: dG/d act (generated: DGDACT), the condensed
- * back-substitution of the 1 + n_t columns [-G, -dG/d act] (all at once, against a factor from
- * an earlier point), the tip linearisation, the small equality + bound QP on the
- * active set of the last step (one KKT solve), the update, the residual (generated: RESIDUAL) and
- * the same stopping and refactoring tests as the Python loop. What is rare goes back to Python and
- * resumes here: a fresh factor, a QP whose active set changed, a projection onto equilibrium.
+ * C: solvers/compiled_sqp.py drives it. Per iteration: dG/d act (generated: DGDACT); the tip's
+ * sensitivity from the adjoint rows of the m constrained tip axes, Y = J^-T E^T (E S = -Y^T dG/d act,
+ * E w_newton = -Y^T G), against a factor from an earlier point; the small equality + bound QP on
+ * the active set of the last step (one KKT solve); the update w - J^-1 (G + dG/d act du), one
+ * forward column; the residual (generated: RESIDUAL) and the same stopping and refactoring tests
+ * as the Python loop. 1 + m condensed columns per iteration instead of the Python loop's 1 + n_t
+ * (the same quantities, rounded differently). What is rare goes back to Python and resumes here:
+ * a fresh factor, a QP whose active set changed, a projection onto equilibrium.
  *
  * Buffers (see CompiledSQP): st doubles {L, tol, progress, last_err, err, step, norm};
  * si ints {n_t, m, act0, max_iter, iters, fresh, stalled, have_factor, phase, have_active_set}.
@@ -20,60 +22,62 @@ int DGDACT_WORK(crp_int* sz_arg, crp_int* sz_res, crp_int* sz_iw, crp_int* sz_w)
 enum { ST_L, ST_TOL, ST_PROGRESS, ST_LAST_ERR, ST_ERR, ST_STEP, ST_NORM };
 enum { SI_NT, SI_M, SI_ACT0, SI_MAX_ITER, SI_ITERS, SI_FRESH, SI_STALLED, SI_HAVE_FACTOR, SI_PHASE, SI_HAVE_ACTIVE };
 
-/* Y += A X: A r x c, X c x nc (leading dimension ldx), Y r x nc (ldy), all column-major; each
- * column of A is applied to every right-hand side while it is in cache */
-static void gemm_add(const double* A, const double* X, double* Y, crp_int r, crp_int c, crp_int nc, crp_int ldx,
-                     crp_int ldy, double sign) {
+/* Y += sign A^T X: A r x c, X r x nc (ldx), Y c x nc (ldy), column-major */
+static void gemm_t_add(const double* A, const double* X, double* Y, crp_int r, crp_int c, crp_int nc, crp_int ldx,
+                       crp_int ldy, double sign) {
     for (crp_int j = 0; j < c; ++j) {
         const double* col = A + j * r;
         for (crp_int q = 0; q < nc; ++q) {
-            double xj = sign * X[q * ldx + j];
-            double* y = Y + q * ldy;
-            for (crp_int i = 0; i < r; ++i) y[i] += col[i] * xj;
+            const double* x = X + q * ldx;
+            double v = 0.0;
+            for (crp_int i = 0; i < r; ++i) v += col[i] * x[i];
+            Y[q * ldy + j] += sign * v;
         }
     }
 }
 
-/* DX = J^-1 R for nc right-hand sides (R, DX: n x nc column-major) from the condensed factor:
- * chord.c's condensed_solve with the blocks read once for all columns. Work: a (K mI nc),
- * t (K ny nc), tmp (nc (3 ny + mI)). */
-static void condensed_solve_multi(const double* F, const crp_int* dims, const crp_int* idx, const double* R,
-                                  double* DX, crp_int nc, double* a, double* t, double* tmp) {
+/* Y = J^-T C for nc columns (C, Y: n x nc, column-major): chord.c's condensed_solve transposed,
+ * its steps in reverse, each block applied to every column while in cache.
+ * Work: abar (K mI nc), tbar (K ny nc), tmp (nc (3 ny + mI)). */
+static void condensed_solve_transposed_multi(const double* F, const crp_int* dims, const crp_int* idx, const double* C,
+                                             double* Y, crp_int nc, double* abar, double* tbar, double* tmp) {
     crp_int n = dims[0], K = dims[1], ny = dims[2], mI = dims[3];
     const crp_int *rI = idx, *rC = rI + K * mI, *rB = rC + (K - 1) * ny, *cX = rB + ny, *cI = cX + K * ny;
     const double *Binv = F, *M = Binv + K * mI * mI, *Phi = M + K * mI * ny, *CI = Phi + (K - 1) * ny * ny;
     const double *T = CI + (K - 1) * ny * mI, *BXI = T + K * ny * ny, *BI = BXI + ny * ny, *Sinv = BI + ny * mI;
-    crp_int la = K * mI, lt = K * ny;   /* leading dimensions of a and t */
-    memset(a, 0, sizeof(double) * la * nc);
-    memset(t, 0, sizeof(double) * lt * nc);
+    crp_int la = K * mI, lt = K * ny;
+    double *x0bar = tmp, *rhsbar = x0bar + ny * nc, *Xbar = rhsbar + ny * nc, *XIbar = Xbar + ny * nc;
+    memset(x0bar, 0, sizeof(double) * ny * nc);
     for (crp_int k = 0; k < K; ++k) {
-        for (crp_int q = 0; q < nc; ++q)
-            for (crp_int i = 0; i < mI; ++i) tmp[q * mI + i] = R[q * n + rI[k * mI + i]];
-        gemm_add(Binv + k * mI * mI, tmp, a + k * mI, mI, mI, nc, mI, la, 1.0);
-    }
-    for (crp_int k = 0; k + 1 < K; ++k) {
-        double* next = t + (k + 1) * ny;
-        for (crp_int q = 0; q < nc; ++q)
-            for (crp_int i = 0; i < ny; ++i) next[q * lt + i] = R[q * n + rC[k * ny + i]];
-        gemm_add(Phi + k * ny * ny, t + k * ny, next, ny, ny, nc, lt, lt, 1.0);
-        gemm_add(CI + k * ny * mI, a + k * mI, next, ny, mI, nc, la, lt, -1.0);
-    }
-    double *rhs = tmp, *x0 = rhs + ny * nc, *X = x0 + ny * nc, *XI = X + ny * nc;
-    for (crp_int q = 0; q < nc; ++q)
-        for (crp_int i = 0; i < ny; ++i) rhs[q * ny + i] = R[q * n + rB[i]];
-    gemm_add(BXI, t + (K - 1) * ny, rhs, ny, ny, nc, lt, ny, -1.0);
-    gemm_add(BI, a + (K - 1) * mI, rhs, ny, mI, nc, la, ny, -1.0);
-    memset(x0, 0, sizeof(double) * ny * nc);
-    gemm_add(Sinv, rhs, x0, ny, ny, nc, ny, ny, 1.0);
-    for (crp_int k = 0; k < K; ++k) {
-        for (crp_int q = 0; q < nc; ++q) memcpy(X + q * ny, t + q * lt + k * ny, sizeof(double) * ny);
-        gemm_add(T + k * ny * ny, x0, X, ny, ny, nc, ny, ny, 1.0);
-        for (crp_int q = 0; q < nc; ++q) memcpy(XI + q * mI, a + q * la + k * mI, sizeof(double) * mI);
-        gemm_add(M + k * mI * ny, X, XI, mI, ny, nc, ny, mI, 1.0);
         for (crp_int q = 0; q < nc; ++q) {
-            for (crp_int i = 0; i < ny; ++i) DX[q * n + cX[k * ny + i]] = X[q * ny + i];
-            for (crp_int i = 0; i < mI; ++i) DX[q * n + cI[k * mI + i]] = XI[q * mI + i];
+            for (crp_int i = 0; i < mI; ++i) XIbar[q * mI + i] = C[q * n + cI[k * mI + i]];
+            for (crp_int i = 0; i < ny; ++i) Xbar[q * ny + i] = C[q * n + cX[k * ny + i]];
         }
+        gemm_t_add(M + k * mI * ny, XIbar, Xbar, mI, ny, nc, mI, ny, 1.0);
+        for (crp_int q = 0; q < nc; ++q) {
+            memcpy(abar + q * la + k * mI, XIbar + q * mI, sizeof(double) * mI);
+            memcpy(tbar + q * lt + k * ny, Xbar + q * ny, sizeof(double) * ny);
+        }
+        gemm_t_add(T + k * ny * ny, Xbar, x0bar, ny, ny, nc, ny, ny, 1.0);
+    }
+    memset(rhsbar, 0, sizeof(double) * ny * nc);
+    gemm_t_add(Sinv, x0bar, rhsbar, ny, ny, nc, ny, ny, 1.0);
+    for (crp_int q = 0; q < nc; ++q)
+        for (crp_int i = 0; i < ny; ++i) Y[q * n + rB[i]] = rhsbar[q * ny + i];
+    gemm_t_add(BXI, rhsbar, tbar + (K - 1) * ny, ny, ny, nc, ny, lt, -1.0);
+    gemm_t_add(BI, rhsbar, abar + (K - 1) * mI, ny, mI, nc, ny, la, -1.0);
+    for (crp_int k = K - 2; k >= 0; --k) {
+        const double* next = tbar + (k + 1) * ny;
+        for (crp_int q = 0; q < nc; ++q)
+            for (crp_int i = 0; i < ny; ++i) Y[q * n + rC[k * ny + i]] = next[q * lt + i];
+        gemm_t_add(Phi + k * ny * ny, next, tbar + k * ny, ny, ny, nc, lt, lt, 1.0);
+        gemm_t_add(CI + k * ny * mI, next, abar + k * mI, ny, mI, nc, lt, la, -1.0);
+    }
+    for (crp_int k = 0; k < K; ++k) {
+        for (crp_int q = 0; q < nc; ++q) memset(XIbar + q * mI, 0, sizeof(double) * mI);
+        gemm_t_add(Binv + k * mI * mI, abar + k * mI, XIbar, mI, mI, nc, la, mI, 1.0);
+        for (crp_int q = 0; q < nc; ++q)
+            for (crp_int i = 0; i < mI; ++i) Y[q * n + rI[k * mI + i]] = XIbar[q * mI + i];
     }
 }
 
@@ -160,11 +164,11 @@ static int active_set_qp(const double* h, const double* ref, const double* A, co
 }
 
 /* The iterations of one inverse solve from the state in the buffers (see the header).
- * w, p (act at p[act0..]), G: residual at (w, p) (valid from phase 0 of the second iteration on),
- * cols: n x (1 + n_t) [w_newton, S], E: 3 x n row-major tip rows, target, weights (3), axes (m),
+ * w, p (act at p[act0..]), G: residual at (w, p), D: n x n_t, dG/d act at (w, p) (kept for phase 1,
+ * which may come in a later call), E: 3 x n row-major tip rows, target, weights (3), axes (m),
  * lo, hi, span (n_t), fixed (n_t: active set of the last QP), du (n_t), A (m x n_t), b (m),
  * h, ref, qlo, qhi (n_t). */
-int crp_sqp(double* st, int* si, double* p, double* w, double* G, double* cols, const double* F,
+int crp_sqp(double* st, int* si, double* p, double* w, double* G, double* D, const double* F,
             const crp_int* dims, const crp_int* idx, const double* E, const double* target, const double* weights,
             const int* axes, const double* lo, const double* hi, const double* span, const int* fixed, double* du,
             double* A, double* b, double* h, double* ref, double* qlo, double* qhi) {
@@ -180,8 +184,8 @@ int crp_sqp(double* st, int* si, double* p, double* w, double* G, double* cols, 
     if (d_iw > sz_iw) sz_iw = d_iw;
     if (d_w > sz_w) sz_w = d_w;
     crp_int qp_work = (n_t + m) * (n_t + m) + (n_t + m) + n_t + n_t + 1;
-    crp_int nc = 1 + n_t;
-    crp_int scratch = n * nc + nc * (K * mI + K * ny + 3 * ny + mI) + qp_work + sz_w;
+    crp_int wr = m > 1 ? 2 * m : 2, wk = m > 2 ? m : 2;   /* columns of R, and of the solves' work */
+    crp_int scratch = n * wr + wk * (K * mI + K * ny + 3 * ny + mI) + qp_work + sz_w;
     double* buf = malloc(sizeof(double) * scratch);
     const double** arg = malloc(sizeof(double*) * (sz_arg > 2 ? sz_arg : 2));
     double** res = malloc(sizeof(double*) * (sz_res > 2 ? sz_res : 2));
@@ -191,29 +195,30 @@ int crp_sqp(double* st, int* si, double* p, double* w, double* G, double* cols, 
         return -1;
     }
     residual_mem mem = {arg, res, iw, buf + scratch - sz_w};
-    double *R = buf, *a = R + n * nc, *t = a + nc * K * mI, *tmp = t + nc * K * ny;
-    double* qp = tmp + nc * (3 * ny + mI);
+    double *R = buf, *a = R + n * wr, *t = a + wk * K * mI, *tmp = t + wk * K * ny;
+    double* qp = tmp + wk * (3 * ny + mI);
     int phase = si[SI_PHASE], outcome = 0;
     while (1) {
         if (phase == 0) {
             if (si[SI_ITERS] >= si[SI_MAX_ITER]) { outcome = 0; break; }
             if (!si[SI_HAVE_FACTOR]) { outcome = 1; break; }   /* Python factors, sets fresh, residual */
             si[SI_ITERS] += 1;
-            arg[0] = w; arg[1] = p; res[0] = R + n;
+            arg[0] = w; arg[1] = p; res[0] = D;
             DGDACT(arg, res, iw, mem.w, 0);
-            memcpy(R, G, sizeof(double) * n);
-            condensed_solve_multi(F, dims, idx, R, cols, nc, a, t, tmp);
-            for (crp_int i = 0; i < n * nc; ++i) cols[i] = -cols[i];
+            /* adjoint rows of the constrained tip axes: Y = J^-T E_axes^T, then E S = -Y^T D */
+            for (crp_int q = 0; q < m; ++q) memcpy(R + q * n, E + axes[q] * n, sizeof(double) * n);
+            double* Y = R + m * n;
+            condensed_solve_transposed_multi(F, dims, idx, R, Y, m, a, t, tmp);
             for (crp_int q = 0; q < m; ++q) {
-                const double* e = E + axes[q] * n;
-                double tip = 0.0;
-                for (crp_int i = 0; i < n; ++i) tip += e[i] * (w[i] + cols[i]);
-                b[q] = (target[axes[q]] - L * tip) * weights[axes[q]] / L;
+                const double *e = E + axes[q] * n, *y = Y + q * n;
+                double ew = 0.0, yg = 0.0;
+                for (crp_int i = 0; i < n; ++i) { ew += e[i] * w[i]; yg += y[i] * G[i]; }
+                b[q] = (target[axes[q]] - L * (ew - yg)) * weights[axes[q]] / L;
                 for (crp_int j = 0; j < n_t; ++j) {
-                    const double* s = cols + (j + 1) * n;
+                    const double* d = D + j * n;
                     double v = 0.0;
-                    for (crp_int i = 0; i < n; ++i) v += e[i] * s[i];
-                    A[q * n_t + j] = L * v * weights[axes[q]] / L;
+                    for (crp_int i = 0; i < n; ++i) v += y[i] * d[i];
+                    A[q * n_t + j] = L * -v * weights[axes[q]] / L;
                 }
             }
             for (crp_int j = 0; j < n_t; ++j) {
@@ -235,11 +240,14 @@ int crp_sqp(double* st, int* si, double* p, double* w, double* G, double* cols, 
                 du[j] = fmin(fmax(u[j] + du[j], lo[j]), hi[j]) - u[j];
                 step = fmax(step, fabs(du[j]) / span[j]);
             }
+            /* w <- w + w_newton + S du = w - J^-1 (G + dG/d act du): one column */
             for (crp_int i = 0; i < n; ++i) {
-                double v = 0.0;
-                for (crp_int j = 0; j < n_t; ++j) v += cols[(j + 1) * n + i] * du[j];
-                w[i] = w[i] + cols[i] + v;
+                double v = G[i];
+                for (crp_int j = 0; j < n_t; ++j) v += D[j * n + i] * du[j];
+                R[i] = v;
             }
+            condensed_solve(F, dims, idx, R, R + n, a, t, tmp);
+            for (crp_int i = 0; i < n; ++i) w[i] -= R[n + i];
             for (crp_int j = 0; j < n_t; ++j) u[j] += du[j];
             st[ST_STEP] = step;
             st[ST_NORM] = residual(&mem, w, p, G);
