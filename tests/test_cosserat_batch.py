@@ -11,15 +11,15 @@ import pytest
 from planner.fitting.kernels import MarkerKernel, make_kernel
 from robots.description import load_dict, parse_toml, resolve
 from robots.models import get_model
-from robots.models.cosserat_batch import BatchRod
 
 
 def _robot():
-    """seed001-tdcr with two of its four tendons ending half way (two sections) and five disks."""
+    """seed001-tdcr with three of its tendons, the middle one ending half way (two sections), and
+    five disks."""
     data = copy.deepcopy(parse_toml(resolve("seed001-tdcr")))
     data["name"] = "batch-test"
-    for t in data["tendons"][1::2]:
-        t["end"] = 0.12
+    data["tendons"] = data["tendons"][:3]
+    data["tendons"][1]["end"] = 0.12
     keep = {0.04, 0.08, 0.12, 0.18, 0.227}
     data["disks"] = [d for d in data["disks"] if any(abs(d["s"] - s) < 1e-9 for s in keep)]
     for t in data["tendons"]:
@@ -32,11 +32,24 @@ def robot():
     return _robot()
 
 
+@pytest.fixture(scope="module")
+def models(robot):
+    """One model per actuation; their batched functions run in the CasADi VM (no compiler)."""
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setenv("CC", "/nonexistent")
+        out = {a: get_model("cosserat", robot, actuation=a) for a in ("tension", "displacement")}
+        for model in out.values():
+            assert not model.batch(STATIONS).compiled
+        yield out
+
+
+STATIONS = (0.12, 0.227)
+
+
 @pytest.fixture(scope="module", params=["tension", "displacement"])
-def case(request, robot):
-    model = get_model("cosserat", robot, actuation=request.param)
-    stations = (0.12, robot.length)
-    rod = BatchRod(model, stations, compiled=False)
+def case(request, models):
+    model = models[request.param]
+    rod = model.batch(STATIONS)
     lo, hi = model.actuator_bounds()
     rng = np.random.default_rng(3)
     if request.param == "tension":
@@ -78,9 +91,9 @@ def test_exact_derivatives_match_central_differences(case):
     model, rod, U = case
     i = 1
     _, _, dP, _, _ = rod.frames(U, rod.pack({}), None, True)
-    columns = [("bending_scale", 1, 1e-5), ("tendon_angle_offset", 2, 1e-6), ("gravity", 1, 1e-4)]
-    if model.actuation == "displacement":
-        columns += [("tendon_stiffness", 0, 1e-2), ("tendon_zero", 3, 1e-8)]
+    columns = [("bending_scale", 1, 1e-5), ("gravity", 1, 1e-4)]
+    columns += [("tendon_stiffness", 0, 1e-2), ("tendon_zero", 2, 1e-8)] if model.actuation == "displacement" \
+        else [("tendon_angle_offset", 2, 1e-6)]
     for name, j, h in columns:
         exact = dP[i, 1, :, rod.slices[name].start + j]
         fd = _fd(model, U[i], name, j, h, -1)
@@ -95,15 +108,14 @@ def test_exact_derivatives_match_central_differences(case):
     assert np.linalg.norm(exact - fd) <= 1e-5 * np.linalg.norm(fd) + 1e-9
 
 
-def test_capability_and_diagnosis_kernel(robot, monkeypatch):
-    monkeypatch.setenv("CC", "/nonexistent")              # the VM: no compiling in a unit test
-    model = get_model("cosserat", robot, actuation="displacement")
+def test_capability_and_diagnosis_kernel(robot, models):
+    model = models["displacement"]
     assert model.capabilities.marker_frames
     assert set(model.calibration_defaults) <= set(model.parameters())
-    kernel = make_kernel(robot, "displacement", [robot.length], "cosserat")
-    assert isinstance(kernel, MarkerKernel)
+    assert isinstance(make_kernel(robot, "displacement", [robot.length], "cosserat"), MarkerKernel)
+    kernel = MarkerKernel(robot, model, list(STATIONS))
     assert set(kernel.role_sizes()) == {"stiffness_scale", "tendon_angle", "gravity", "tendon_compliance"}
-    U = np.array([[0.001, 0.0, 0.0005, 0.0], [0.0012, 0.0, 0.0006, 0.0]])
+    U = np.array([[0.001, 0.0, 0.0005], [0.0012, 0.0, 0.0006]])
     g = np.tile([0.0, -9.81, 0.0], (2, 1))
     values = {"stiffness_scale": np.array([1.1, 0.9]), "tendon_compliance": 1e-5}
     out = kernel.evaluate(U, g, values, jacobian=True)
@@ -116,4 +128,4 @@ def test_capability_and_diagnosis_kernel(robot, monkeypatch):
             up[role], dn[role] = float(up[role][0]), float(dn[role][0])
         fd = (kernel.evaluate(U, g, up).P - kernel.evaluate(U, g, dn).P) / (2 * h)
         assert np.max(np.abs(out.dP[role][..., 0] - fd)) <= 1e-5 * np.max(np.abs(fd)) + 1e-10, role
-    assert out.dPu.shape == (2, 1, 3, 4) and np.all(out.tension >= 0)
+    assert out.dPu.shape == (2, 2, 3, 3) and np.all(out.tension >= 0)

@@ -237,8 +237,12 @@ class Model(ABC):
     def marker_frames(self, U: Any, stations: Sequence[float], params: dict | None = None, warm: Any = None,
                       jacobian: bool = False) -> tuple:
         """Calibration fast path for all rows of ``U`` at once: (positions (N, S, 3), frames
-        (N, S, 3, 3), d positions, d frames (per packed parameter, or None), state to pass back as
-        ``warm``); models with the ``marker_frames`` capability implement it."""
+        (N, S, 3, 3), d positions, d frames (with ``jacobian``, else None), state to pass back as
+        ``warm``); models with the ``marker_frames`` capability implement it. The derivative arrays
+        (N, S, 3[, 3], k) have one column per packed parameter (order of :meth:`parameters`); a
+        model the diagnosis serves through ``planner.fitting.kernels.MarkerKernel`` appends one
+        column per actuator (d / d u) and returns a state with ``tensions`` (N, n) (Cosserat;
+        pcc-statics has its own kernel and returns the parameter columns only)."""
         raise NotImplementedError(self._missing("marker_frames"))
 
     def calibrated_description(self, params: dict[str, Any]) -> tuple[dict, dict]:

@@ -710,13 +710,17 @@ class CosseratModel(Model):
         derivatives with respect to the packed parameters (order of :meth:`parameters`) followed by
         one column per actuator; the state returned warm-starts the next call. No external loads;
         gravity is the ``gravity`` parameter."""
+        rod = self.batch(stations)
+        return rod.frames(U, rod.pack(params), warm, jacobian)
+
+    def batch(self, stations):
+        """The :class:`robots.models.cosserat_batch.BatchRod` of these stations (built once per model)."""
         from robots.models.cosserat_batch import BatchRod
 
         key = tuple(float(s) for s in stations)
         if key not in self._batch:
             self._batch[key] = BatchRod(self, key)
-        rod = self._batch[key]
-        return rod.frames(U, rod.pack(params), warm, jacobian)
+        return self._batch[key]
 
     def tip(self, u, **options) -> np.ndarray:
         prob, sol = self.solve(u, **{k: v for k, v in options.items() if k in ("loads", "gravity", "params")})

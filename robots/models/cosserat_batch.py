@@ -213,8 +213,12 @@ class BatchRod:
         if which not in self._derivatives:
             x, theta, u, r, out = self._sym
             free = ca.vertcat(theta, u)
-            outs = [r, ca.jacobian(r, x)] if which == "jx" else \
-                [r, out, ca.jacobian(r, x), ca.jacobian(r, free), ca.jacobian(out, x), ca.jacobian(out, free)]
+            if which == "jx":
+                outs = [r, ca.jacobian(r, x)]
+            else:   # one sweep for all four blocks (separate jacobian calls would redo the x directions)
+                J = ca.jacobian(ca.vertcat(r, out), ca.vertcat(x, free))
+                nr, nx = r.shape[0], self.nx
+                outs = [r, out, J[:nr, :nx], J[:nr, nx:], J[nr:, :nx], J[nr:, nx:]]
             self._derivatives[which] = ca.Function(f"cb_{which}", [x, theta, u], outs)
         return self._derivatives[which]
 
@@ -344,31 +348,33 @@ class BatchRod:
         TH = np.tile(theta, (N, 1))
         if warm is not None and warm.x.shape == (N, self.nx):
             X, ok, J = self.newton(warm.x, TH, U, warm.jx)
-        else:
-            X, ok, J = np.zeros((N, self.nx)), np.zeros(N, dtype=bool), np.zeros((N, self.nx, self.nx))
+        else:   # cold: every row starts from the matrix of the first row's guess; Broyden adapts it
+            X0 = self.guess(U, theta)
+            J0 = self._call(self.derivative("jx"), X0[:1], TH[:1], U[:1])[1]
+            X, ok, J = self.newton(X0, TH, U, np.repeat(J0, N, axis=0))
         if ok.all():
             return X, J
-        last_x, last_u = None, None
+        last_x, last_u, last_J = None, None, None
         for i in range(N):
             if ok[i]:
-                last_x, last_u = X[i], U[i]
+                last_x, last_u, last_J = X[i], U[i], J[i]
                 continue
-            X[i], ok[i], J[i] = self._recover(U[i], theta, last_x, last_u)
+            X[i], ok[i], J[i] = self._recover(U[i], theta, last_x, last_u, last_J)
             if not ok[i]:
                 raise SolverError(f"{self.model.robot.name}: batched Cosserat statics did not converge at sample "
                                   f"{i} (actuation {np.round(U[i], 6).tolist()}); the per-sample forward() "
                                   "has load continuation")
-            last_x, last_u = X[i], U[i]
+            last_x, last_u, last_J = X[i], U[i], J[i]
         return X, J
 
-    def _recover(self, u, theta, x_prev, u_prev) -> tuple[np.ndarray, bool, np.ndarray]:
-        """One row: Newton from the previous row's solution, then from the cold guess, then by
-        stepping the actuation from the previous row's (or from rest) in eight steps."""
+    def _recover(self, u, theta, x_prev, u_prev, J_prev) -> tuple[np.ndarray, bool, np.ndarray]:
+        """One row: Newton from the previous row's solution (and its matrix), then from the cold
+        guess, then by stepping the actuation from the previous row's (or from rest) in eight steps."""
         th = theta[None, :]
-        starts = [] if x_prev is None else [x_prev]
-        starts.append(self.guess(u[None, :], theta)[0])
-        for x0 in starts:
-            x, ok, J = self.newton(x0[None, :], th, u[None, :])
+        starts = [] if x_prev is None else [(x_prev, J_prev[None]), (x_prev, None)]
+        starts.append((self.guess(u[None, :], theta)[0], None))
+        for x0, J0 in starts:
+            x, ok, J = self.newton(x0[None, :], th, u[None, :], J0)
             if ok[0]:
                 return x[0], True, J[0]
         if x_prev is None:

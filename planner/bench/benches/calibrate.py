@@ -10,6 +10,12 @@ to micrometres, which the bench checks and reports. A full baseline calibration 
 (each residual of the fit is a shooting solve per sample, times one per parameter for the
 finite-difference Jacobian), so its time is extrapolated from its measured per-sample cost and the
 number of evaluations the fit needs; the extrapolation is labelled as such.
+
+The Cosserat figures (issue 15): ``CosseratModel.marker_frames`` (batched shooting with exact
+implicit-function derivatives) over all v4 samples, warm from a neighbouring parameter vector as
+inside a fit, beside the per-sample path a model without it takes (``forward`` per sample and
+forward differences over the same packed parameters), measured on a few samples in the same run
+and scaled to the recording (labelled extrapolated).
 """
 
 from __future__ import annotations
@@ -23,7 +29,12 @@ from scipy.optimize import least_squares
 from planner.bench import bench_result, figure, ratio, time_calls
 
 BENCH = "calibrate"
-SUMMARY = "full calibration on OpenCR v4 train + per-sample prediction vs scipy least_squares over a shooting model"
+SUMMARY = ("full calibration on OpenCR v4 train + per-sample prediction vs scipy least_squares over a shooting model; "
+           "batched Cosserat forward + exact Jacobian vs per-sample finite differences")
+#: the Cosserat figure's target (issue 15): all v4 samples with the exact parameter Jacobian
+COSSERAT_TARGET_S = 2.0
+COSSERAT_RATIO_TARGET = 50.0
+FD_SAMPLES = 4            # samples the per-sample finite-difference path is timed on
 
 
 class ShootingModel:
@@ -95,7 +106,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     from robots.models import get_model
 
     repeats = repeats or 1
-    bar = progress_factory(6, "bench calibrate") if progress_factory else None
+    bar = progress_factory(7, "bench calibrate") if progress_factory else None
 
     def step(note):
         if bar:
@@ -175,6 +186,8 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
     evaluations = (cal_b.fit.nfev if cal_b.fit else 20)
     extrapolated = float(np.median(jac_base)) * len(train) * evaluations
     step("jacobians")
+    cos = cosserat_figures(ds, robot, repeats)
+    step("cosserat")
     figures = [
         figure("full calibration, v4 train (pcc-statics, axial + gravity + backlash, 1620 samples)", cal_times, "s"),
         figure("full calibration, v4 train, baseline physics (no gravity, inextensible)", [cal_b_time], "s"),
@@ -186,6 +199,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
                jac_base, "ms"),
         figure(f"baseline full calibration (extrapolated: measured per-sample Jacobian x 1620 samples x "
                f"{evaluations} evaluations)", [extrapolated], "s"),
+        *cos["figures"],
     ]
     ratios = [
         ratio("baseline shooting / ours batched, per-sample prediction",
@@ -193,6 +207,7 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
         ratio("baseline / ours, residual + Jacobian per sample",
               float(np.median(jac_base)) / float(np.median(jac_ours))),
         ratio("baseline (extrapolated) / ours, full calibration, same physics", extrapolated / cal_b_time),
+        *cos["ratios"],
     ]
     if bar:
         bar.close()
@@ -202,4 +217,57 @@ def run(repeats: int | None = None, progress_factory=None) -> dict:
                                      "train_mean_mm": cal.errors["train"]["mean_mm"],
                                      "evaluations": cal.fit.nfev if cal.fit else None,
                                      "baseline_physics_val_mean_mm": cal_b.errors["val"]["mean_mm"]},
-                        n_params_baseline_fit=int(n_params))
+                        n_params_baseline_fit=int(n_params), cosserat=cos["info"])
+
+
+def cosserat_figures(ds, robot, repeats: int) -> dict:
+    """Batched Cosserat forward + exact Jacobian over every sample of ``ds`` vs the per-sample
+    finite-difference path (``forward`` per sample, forward differences over the same packed
+    parameters, warm from the previous solve), the latter timed on ``FD_SAMPLES`` and scaled."""
+    from robots.models import get_model
+
+    model = get_model("cosserat", robot)
+    stations = [m.s for m in ds.meta.markers]
+    U = np.asarray(ds.act, dtype=float)
+    specs = model.parameters()
+    nominal = {k: np.broadcast_to(np.asarray(v.nominal, float), (v.size,)) for k, v in specs.items()}
+    moved = dict(nominal, bending_scale=nominal["bending_scale"] * 1.01)     # one fit step away
+    t0 = time.perf_counter()
+    *_, state = model.marker_frames(U, stations, nominal)                        # build, compile (cached), cold
+    cold = time.perf_counter() - t0
+    times = []
+    for _ in range(max(1, repeats)):
+        t0 = time.perf_counter()
+        _, _, dP, _, _ = model.marker_frames(U, stations, moved, warm=state, jacobian=True)
+        times.append(time.perf_counter() - t0)
+    n_params = sum(v.size for v in specs.values())
+    rng = np.random.default_rng(1)
+    picks = np.sort(rng.choice(len(U), size=FD_SAMPLES, replace=False))
+    solve_times = []
+    for i in picks:
+        model.forward(U[i], params=moved)                                        # warm start at this sample
+        for k in range(4):                                                       # a few of its n + 1 solves
+            params = dict(moved)
+            if k:
+                name = list(specs)[k % len(specs)]
+                params[name] = nominal[name] * (1 + 1e-6) + 1e-8
+            t0 = time.perf_counter()
+            model.forward(U[i], params=params)
+            solve_times.append(time.perf_counter() - t0)
+    per_sample = float(np.median(solve_times)) * (n_params + 1)
+    extrapolated = per_sample * len(U)
+    batched = float(np.median(times))
+    label = f"{len(U)} v4 samples, {n_params} packed parameters"
+    return {"figures": [
+        figure(f"Cosserat: batched forward + exact parameter Jacobian ({label}; marker_frames, warm)", times, "s"),
+        figure("Cosserat: first batched call (build, compiled residual from the cache or compiled now, cold solve)",
+               [cold], "s"),
+        figure("Cosserat: per-sample forward() solve (warm), the finite-difference path's unit", solve_times, "ms"),
+        figure(f"Cosserat: per-sample forward + forward differences over {label} (extrapolated: measured solve x "
+               f"{n_params + 1} x {len(U)} from {FD_SAMPLES} samples)", [extrapolated], "s")],
+        "ratios": [
+        ratio("Cosserat batched exact Jacobian: target / measured (>= 1 meets the 2 s target)",
+              COSSERAT_TARGET_S / batched, 1.0),
+        ratio("Cosserat per-sample finite differences (extrapolated) / batched exact Jacobian", extrapolated / batched,
+              COSSERAT_RATIO_TARGET)],
+        "info": {"samples": len(U), "packed_parameters": int(n_params), "derivative_columns": int(dP.shape[-1])}}
