@@ -50,5 +50,6 @@ def test_bench_calibrate_shape(shared):
                           timeout=3600)
     assert proc.returncode == 0, proc.stderr
     data = json.loads(proc.stdout)
-    assert data["bench"] == "calibrate" and len(data["figures"]) >= 6 and len(data["ratios"]) == 3
+    assert data["bench"] == "calibrate" and len(data["figures"]) >= 6 and len(data["ratios"]) == 5
+    assert data["cosserat"]["derivative_columns"] == data["cosserat"]["packed_parameters"] + 9
     assert data["baseline_agreement_max_mm"] < 1e-3
