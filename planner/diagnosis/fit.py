@@ -22,6 +22,7 @@ from robots.effects.base import Effect
 from solvers.identification import FitResult, fit
 
 PRIOR = 1e-4   # m per unit of stiffness scale: decides only directions the data cannot see
+SETTLE_TOL = 1e-8   # m: a load fixed point whose markers move less than this in a pass has settled
 
 
 @dataclass
@@ -47,6 +48,20 @@ def rms(r: np.ndarray) -> float:
     e2 = np.sum(r ** 2, axis=-1)
     e2 = e2[np.isfinite(e2)]
     return float(math.sqrt(np.mean(e2))) if e2.size else float("nan")
+
+
+def settled(em: EffectModel, x: dict, passes: int):
+    """The prediction after up to ``passes`` passes of the load fixed point of load-dependent
+    effects, stopping once a pass moves no marker by SETTLE_TOL (a state already at rest, e.g. the
+    same parameters evaluated again, costs one pass instead of ``passes``)."""
+    pred = em.predict(x)
+    for _ in range(passes - 1 if em.uses_state() else 0):
+        nxt = em.predict(x)
+        still = bool(np.nanmax(np.abs(nxt.Y - pred.Y)) < SETTLE_TOL)
+        pred = nxt
+        if still:
+            break
+    return pred
 
 
 class Fitter:
@@ -136,8 +151,7 @@ class Fitter:
             lo, hi = np.broadcast_to(p.lower, (p.size,)), np.broadcast_to(p.upper, (p.size,))
             v = np.clip(np.asarray(initial.get(p.name, p.nominal), float).reshape(p.size), lo, hi)
             initial[p.name] = v if p.size > 1 else float(v[0])
-        if em.uses_state():
-            em.predict(initial, settle=6)
+        settled(em, initial, 6)
         result = fit(residual, params, jacobian=jacobian, initial=initial, max_nfev=max_nfev, xtol=1e-8, ftol=1e-9)
         x = dict(result.params)
         n_data = int(seen.sum()) * 3
@@ -151,7 +165,7 @@ class Fitter:
     def residuals(self, stage: Stage, split: str) -> np.ndarray:
         """(N_split, M, 3) predicted - measured (NaN where a marker was not seen)."""
         em = self.model(stage.effects, split)
-        Y = em.predict(stage.x, settle=8 if em.uses_state() else 1).Y
+        Y = settled(em, stage.x, 8).Y
         rows = self.rows[split]
         return Y - self.meas[rows]
 

@@ -530,9 +530,8 @@ def weak_cases() -> list[Case]:
 def case_set(role: str = "test", quick: bool = False) -> list[Case]:
     """Singles (every library effect), pairs, no-effect, out-of-library and weak-protocol cases of
     one role; ``tuning`` are the seeds the diagnosis was tuned on, ``test`` disjoint ones."""
-    if quick:
-        singles = single_cases([0])
-        cases = [singles[i] for i in (1, 4)] + none_cases([0]) + weak_cases()[:1]
+    if quick:       # a single (the play), the no-effect case and a weak protocol
+        cases = [c for c in single_cases([0]) if c.effects == ("backlash",)] + none_cases([0]) + weak_cases()[:1]
     else:
         cases = single_cases([0, 1]) + pair_cases([0]) + none_cases([0, 1]) + outside_cases([0, 1]) + weak_cases()
     return _seeded(cases, role)

@@ -400,8 +400,8 @@ def simulate(case: Case, out: str | Path) -> Path:
 # the case set
 
 SEED_BASE = {"tuning": 300000, "test": 400000}
-#: the --quick subset: the tension dead band, tendon stretch and creep (misses of issue 14) and a drift
-QUICK = ("tension-backlash", "displacement-tendon_elasticity", "displacement-creep", "displacement-drift")
+#: the --quick subset: the tension dead band and the creep of a displacement drive (misses of issue 14)
+QUICK = ("tension-backlash", "displacement-creep")
 PAIRS = {"tension": (("gravity", "tendon_friction"), ("backlash", "creep")),
          "displacement": (("tendon_elasticity", "creep"), ("axial_compression", "creep"))}
 

@@ -20,7 +20,8 @@ of issue 14: single effect named exactly, pairs exact, no-effect claims, out-of-
 (tentative ones count), the test RMSE after / the generator's true noise floor where the right
 effects are named, ambiguity sets holding the truth; plus a weak protocol judged from the data
 (the effect's noise-free signature on that protocol), not from the absence of matched pairs.
-``--quick``: 8 recordings drawn across both generators.
+``--quick``: 5 recordings drawn across both generators (singles of both, the no-effect and a weak
+protocol of the own).
 """
 
 from __future__ import annotations
