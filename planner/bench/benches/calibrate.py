@@ -230,7 +230,8 @@ def cosserat_figures(ds, robot, repeats: int) -> dict:
     stations = [m.s for m in ds.meta.markers]
     U = np.asarray(ds.act, dtype=float)
     specs = model.parameters()
-    nominal = {k: np.broadcast_to(np.asarray(v.nominal, float), (v.size,)) for k, v in specs.items()}
+    nominal = {k: np.broadcast_to(np.asarray(v.nominal, float), (v.size,)) if v.size > 1 else float(v.nominal)
+               for k, v in specs.items()}
     moved = dict(nominal, bending_scale=nominal["bending_scale"] * 1.01)     # one fit step away
     t0 = time.perf_counter()
     *_, state = model.marker_frames(U, stations, nominal)                        # build, compile (cached), cold
