@@ -46,6 +46,7 @@ STAGE_PASSES = 2
 RK_STEP = 1.0 / 24.0
 TOL = 1e-10          # max |residual| (dimensionless: force / (EI0 / L0^2), moment / (EI0 / L0))
 MAX_ITER = 30
+WALKS = 64           # runs of consecutive rows a cold call walks side by side
 
 
 @dataclass
@@ -340,18 +341,16 @@ class BatchRod:
         return X, converged, J
 
     def solve(self, U: np.ndarray, theta: np.ndarray, warm: BatchState | None) -> tuple[np.ndarray, np.ndarray]:
-        """Unknowns of every row: batched Newton from ``warm`` (or the cold guess); rows that do not
-        converge are walked again one by one, each from the last converged row before it, with the
-        actuation stepped from that row's to its own when a direct start fails. Returns the unknowns
-        and the Newton matrices (near d r / d x)."""
+        """Unknowns of every row: batched Newton from ``warm``; without one, :meth:`walk`; rows
+        that still do not converge are walked one by one, each from the last converged row before
+        it, with the actuation stepped from that row's to its own when a direct start fails.
+        Returns the unknowns and the Newton matrices (near d r / d x)."""
         N = U.shape[0]
         TH = np.tile(theta, (N, 1))
         if warm is not None and warm.x.shape == (N, self.nx):
             X, ok, J = self.newton(warm.x, TH, U, warm.jx)
-        else:   # cold: every row starts from the matrix of the first row's guess; Broyden adapts it
-            X0 = self.guess(U, theta)
-            J0 = self._call(self.derivative("jx"), X0[:1], TH[:1], U[:1])[1]
-            X, ok, J = self.newton(X0, TH, U, np.repeat(J0, N, axis=0))
+        else:
+            X, ok, J = self.walk(U, TH)
         if ok.all():
             return X, J
         last_x, last_u, last_J = None, None, None
@@ -366,6 +365,22 @@ class BatchRod:
                                   "has load continuation")
             last_x, last_u, last_J = X[i], U[i], J[i]
         return X, J
+
+    def walk(self, U: np.ndarray, TH: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Cold start: the rows cut into ``WALKS`` runs of consecutive rows (a recording's rows are
+        in time order, so neighbours are close), walked side by side: each step solves the next row
+        of every run at once, from its run's last solution and matrix."""
+        N = U.shape[0]
+        runs = [r for r in np.array_split(np.arange(N), min(WALKS, N)) if r.size]
+        X, J = np.zeros((N, self.nx)), np.zeros((N, self.nx, self.nx))
+        ok = np.zeros(N, dtype=bool)
+        first = np.array([r[0] for r in runs])
+        X[first], ok[first], J[first] = self.newton(self.guess(U[first], TH[0]), TH[first], U[first])
+        for k in range(1, max(r.size for r in runs)):
+            prev = np.array([r[k - 1] for r in runs if r.size > k])
+            rows = np.array([r[k] for r in runs if r.size > k])
+            X[rows], ok[rows], J[rows] = self.newton(X[prev], TH[rows], U[rows], J[prev])
+        return X, ok, J
 
     def _recover(self, u, theta, x_prev, u_prev, J_prev) -> tuple[np.ndarray, bool, np.ndarray]:
         """One row: Newton from the previous row's solution (and its matrix), then from the cold
