@@ -45,6 +45,13 @@ def test_error_json_shape():
     assert err["code"] == "invalid_request" and "nope" in err["message"]
 
 
+def test_plan_compiled_flag_is_a_model_option_refused_by_models_without_it():
+    proc = crp("plan", "--model", "prbm", "--compiled", "auto", "--json", check=False)
+    assert proc.returncode == 2
+    message = json.loads(proc.stdout)["error"]["message"]
+    assert "compiled is not an option of this model" in message and "allowed:" in message
+
+
 def test_plan_writes_files(tmp_path):
     data = json.loads(crp("plan", "--path", "diagonal", "--out", str(tmp_path), "--json").stdout)
     for key in ("json", "csv", "plot"):

@@ -34,6 +34,9 @@ def register(sub, common) -> None:
     p.add_argument("--duration", type=float, help="duration in s (default: the preset's, else time-optimal)")
     p.add_argument("--model", default=DEFAULT_MODEL,
                    help=f"mechanics model (default {DEFAULT_MODEL}); see `crp models`")
+    p.add_argument("--compiled", choices=("off", "auto", "on"),
+                   help="cosserat: run the inverse statics in compiled C (auto: build and cache the library, "
+                        "fall back without a C compiler; on: refuse without one; default off, the Python path)")
     p.add_argument("--rate", type=float, default=100.0, help="trajectory sample rate in Hz (default 100)")
     p.add_argument("--waypoints", type=int, default=101, help="inverse solves along the path (default 101)")
     p.add_argument("--limit", action="append", default=[], metavar="KEY=VALUE",
@@ -101,9 +104,10 @@ def build_request(args) -> PlanRequest:
             raise RequestError(f"--limit {item!r}: expected KEY=VALUE, e.g. min_tension=0.5")
         values = parse_floats(value, f"--limit {key}")
         limits[key] = values[0] if len(values) == 1 else values
+    model_options = {"compiled": args.compiled} if args.compiled else {}
     return PlanRequest.from_dict({"robot": args.robot, "path": path_spec, "model": args.model,
                                   "duration": duration, "rate": args.rate, "waypoints": args.waypoints,
-                                  "limits": limits})
+                                  "limits": limits, "model_options": model_options})
 
 
 def run_batch(args) -> Output:
