@@ -283,8 +283,9 @@ def test_tension_control_recorded_by_the_cosserat_model(tmp_path):
 
 @pytest.mark.slow
 def test_any_model_through_the_generic_kernel(tmp_path):
-    """--model cosserat: the Cosserat rod evaluated sample by sample with finite differences (slow,
-    ~1 min for 36 samples) on its own recording: the gravity it was given is found."""
+    """--model cosserat: the Cosserat rod on its own recording, through its batched marker_frames
+    (planner.fitting.kernels.MarkerKernel: exact derivatives; slow, the batched functions are built
+    and the residual compiled once): the gravity it was given is found."""
     from planner.datasets.format import Dataset, Marker, Meta, Trial, write_dataset
     from robots.description import load_robot
     from robots.models import get_model
