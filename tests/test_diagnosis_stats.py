@@ -1,5 +1,5 @@
 """`crp validate diagnosis` in full: the issue-14 targets on the test seeds of both generators
-(slow: 68 recordings, about an hour on two shared cores). A target the diagnosis is known to miss
+(slow: 72 recordings, hours on two shared cores under load; --jobs 2). A target the diagnosis is known to miss
 is xfail(strict=True) with the reason, so it turns red when it starts to pass."""
 
 from __future__ import annotations
@@ -8,14 +8,22 @@ import pytest
 
 from planner.validation.suites import diagnosis as suite
 
-MISSED = {   # (generator, row prefix) -> why it is expected to fail today
-    ("independent", "single hidden effect"): "issue 14: 79 % on the withheld benchmark (tension dead band, "
-                                             "undeclared tendon stiffness, creep taken for tracker lag)",
-    ("independent", "two hidden effects"): "issue 14: compression + creep reported as compression alone",
-    ("independent", "right effects named"): "issue 14: the constant-curvature kernel and the effect forms leave "
-                                            "3-13 x the floor",
-    ("independent", "ambiguity sets"): "issue 14: the report gives no ambiguous_with sets yet",
-    ("disk", "ambiguity sets"): "issue 14: the report gives no ambiguous_with sets yet",
+MISSED = {   # (generator, row prefix) -> why it is expected to fail today (figures: the latest measured run,
+             # quick = 5 recordings; partial = the first recordings of the full run, see docs/diagnosis.md)
+    ("independent", "single hidden effect"): "partial full run: 4 / 6 (displacement friction and tension "
+                                             "compression not named); quick: tension dead band read as backlash "
+                                             "+ creep, displacement creep not named",
+    ("independent", "two hidden effects"): "partial full run: 3 / 6 (creep missed in every displacement pair: "
+                                           "elasticity + creep read as elasticity alone twice, compression + "
+                                           "creep as nothing)",
+    ("independent", "right effects named"): "partial full run: 0 / 7 within 1.3 x (median 2.9 x, 1.77-4.21 x): "
+                                            "the constant-curvature kernel under a Cosserat rod",
+    ("independent", "ambiguity sets"): "partial full run (20 recordings): no ambiguity set given (a row without "
+                                       "sets fails)",
+    ("disk", "right effects named"): "partial full run: 4 / 6 within 1.3 x (pairs gravity + friction 1.36 x, "
+                                     "calibration offset + gravity 1.44 x)",
+    ("disk", "weak protocol"): "partial full run: 2 of 2 disagree (weak-backlash-0 named tendon_friction, 3.1 x "
+                               "floor; weak-creep-0 nothing named with coverage adequate)",
 }
 
 
