@@ -22,7 +22,7 @@ from robots.plugins import classes, constant, discover, read_classes
 # Modules of each folder that declare nothing (helpers); any other module must be a plugin.
 REGISTRIES = {
     "robots.description": {"common"},
-    "robots.models": {"base", "chain", "cosserat_dynamics", "cosserat_equations", "loads", "so3"},
+    "robots.models": {"base", "chain", "cosserat_batch", "cosserat_dynamics", "cosserat_equations", "loads", "so3"},
     "robots.effects": {"base"},
     "robots.adapters": {"base", "fake_device", "dynamixel_emulator"},
     "planner.cli.commands": set(),
