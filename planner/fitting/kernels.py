@@ -24,6 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from robots.errors import ModelInputError
+from robots.models.base import ParameterLayout
 
 #: role -> (value when no effect sets it, relative finite-difference step) where not (1, 1e-5):
 #: a compliance (m/N) starts at zero and moves by 1e-4 of its range
@@ -201,11 +202,9 @@ def _pieces(robot, max_piece: float):
     return with_tendons(robot, extra, f"{robot.name}-pieces"), np.array(piece_of)
 
 
-class MarkerKernel:
-    """A model with the ``marker_frames`` capability on a batch (see the module doc): one call per
-    gravity group, warm-started from the last call of the same block, exact derivatives."""
-
-    fast = True
+class ModelKernel:
+    """What the kernels that wrap a named model share: the robot, the model, its actuation, the
+    stations."""
 
     def __init__(self, robot, model, stations: list[float]) -> None:
         self.robot = robot
@@ -214,12 +213,19 @@ class MarkerKernel:
         self.actuation = model.actuation
         self.stations = tuple(float(s) for s in stations)
         self.n = model.n_actuators
+
+
+class MarkerKernel(ModelKernel):
+    """A model with the ``marker_frames`` capability on a batch (see the module doc): one call per
+    gravity group, warm-started from the last call of the same block, exact derivatives."""
+
+    fast = True
+
+    def __init__(self, robot, model, stations: list[float]) -> None:
+        super().__init__(robot, model, stations)
         self.specs = specs = model.parameters()
-        self.slices, k = {}, 0
-        for name, spec in specs.items():
-            self.slices[name] = slice(k, k + spec.size)
-            k += spec.size
-        self.n_params = k
+        layout = ParameterLayout(model.name, specs)
+        self.slices, self.n_params = layout.slices, layout.size
         self.stiff_name = model.stiffness_parameter
         if self.stiff_name not in specs:
             raise ModelInputError(f"model '{model.name}' declares no stiffness parameter; the diagnosis fits one")
@@ -314,18 +320,13 @@ class MarkerKernel:
         return out
 
 
-class GenericKernel:
+class GenericKernel(ModelKernel):
     """Any model through ``forward`` per sample; derivatives by central differences."""
 
     fast = False
 
     def __init__(self, robot, model, stations: list[float]) -> None:
-        self.robot = robot
-        self.model = model
-        self.name = model.name
-        self.actuation = model.actuation
-        self.stations = tuple(float(s) for s in stations)
-        self.n = model.n_actuators
+        super().__init__(robot, model, stations)
         specs = model.parameters()
         self.specs = specs
         self.stiff_name = model.stiffness_parameter if model.stiffness_parameter in specs else None

@@ -70,6 +70,41 @@ class ParamSpec:
     doc: str = ""
 
 
+class ParameterLayout:
+    """Where each parameter of a model's ``parameters()`` sits in the flat vector its batch solvers
+    take (in declaration order), the nominal vector, and the packing of ``{name: value}`` with errors
+    that name the parameter."""
+
+    def __init__(self, model_name: str, specs: Mapping[str, ParamSpec]) -> None:
+        self.model_name = model_name
+        self.names = list(specs)
+        self.slices: dict[str, slice] = {}
+        k = 0
+        for name, spec in specs.items():
+            self.slices[name] = slice(k, k + spec.size)
+            k += spec.size
+        self.size = k
+        self.nominal = np.concatenate([np.broadcast_to(np.asarray(spec.nominal, float), (spec.size,))
+                                       for spec in specs.values()]) if specs else np.zeros(0)
+
+    def pack(self, params: Mapping[str, Any] | None) -> np.ndarray:
+        """{name: value} (missing names at nominal) -> the packed vector."""
+        theta = self.nominal.copy()
+        for name, value in (params or {}).items():
+            if name not in self.slices:
+                raise ModelInputError(f"model '{self.model_name}' has no parameter {name!r}; "
+                                      f"parameters: {', '.join(self.names)}")
+            sl = self.slices[name]
+            try:
+                theta[sl] = np.broadcast_to(np.asarray(value, dtype=float), (sl.stop - sl.start,))
+            except ValueError:
+                raise ModelInputError(f"parameter {name!r} takes {sl.stop - sl.start} values, "
+                                      f"got {np.size(value)}") from None
+        if not np.all(np.isfinite(theta)):
+            raise ModelInputError("model parameters must be finite")
+        return theta
+
+
 @dataclass
 class TipTarget:
     """A desired tip position and, optionally, tip direction. Axes listed in ``free_axes`` (0=x,

@@ -31,6 +31,7 @@ import casadi as ca
 import numpy as np
 
 from robots.errors import ModelInputError
+from robots.models.base import ParameterLayout
 from solvers import codegen
 from solvers.errors import SolverError
 
@@ -73,15 +74,9 @@ class BatchRod:
         self.n = prob.n_t
         self.displacement = prob.layout.displacement
         self.nx = 6 + (self.n if self.displacement else 0)
-        specs = model.parameters()
-        self.names = list(specs)
-        self.slices, k = {}, 0
-        for name, spec in specs.items():
-            self.slices[name] = slice(k, k + spec.size)
-            k += spec.size
-        self.n_theta = k
-        self.nominal = np.concatenate([np.broadcast_to(np.asarray(spec.nominal, float), (spec.size,))
-                                       for spec in specs.values()])
+        self.layout = ParameterLayout(model.name, model.parameters())
+        self.names, self.slices, self.n_theta = self.layout.names, self.layout.slices, self.layout.size
+        self.nominal = self.layout.nominal
         self._maps: dict = {}
         x, theta, u = ca.SX.sym("x", self.nx), ca.SX.sym("theta", self.n_theta), ca.SX.sym("u", self.n)
         r, out = self._shoot(x, self._p_of(theta, u))
@@ -97,19 +92,7 @@ class BatchRod:
     # -- parameters ------------------------------------------------------------------------
     def pack(self, params: dict | None) -> np.ndarray:
         """{name: value} (missing names at nominal) -> the packed vector (order of ``parameters()``)."""
-        theta = self.nominal.copy()
-        for name, value in (params or {}).items():
-            if name not in self.slices:
-                raise ModelInputError(f"cosserat parameter '{name}' unknown; known: {', '.join(self.names)}")
-            sl = self.slices[name]
-            try:
-                theta[sl] = np.broadcast_to(np.asarray(value, dtype=float), (sl.stop - sl.start,))
-            except ValueError:
-                raise ModelInputError(f"parameter {name!r} takes {sl.stop - sl.start} values, "
-                                      f"got {np.size(value)}") from None
-        if not np.all(np.isfinite(theta)):
-            raise ModelInputError("model parameters must be finite")
-        return theta
+        return self.layout.pack(params)
 
     def _p_of(self, theta, u):
         """The rod problem's SI parameter vector as an expression of (theta, u): what

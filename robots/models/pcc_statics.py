@@ -54,7 +54,7 @@ import casadi as ca
 import numpy as np
 
 from robots.errors import ModelInputError
-from robots.models.base import Capabilities, Model, ParamSpec, Shape
+from robots.models.base import Capabilities, Model, ParameterLayout, ParamSpec, Shape
 from robots.models.constant_curvature import Arc, backbone_from_arcs
 
 #: N/m: a tendon the description gives no stiffness is inextensible (the usual Rucker-Webster
@@ -210,13 +210,9 @@ class PccStaticsModel(Model):
         self.section_of = np.array([robot.tendon_section(i) for i in range(self.n)], dtype=int)
         self.eps = min(float(slack_width), SLACK_FORCE / float(self.tendon_stiffness_nominal().max()))
         self._specs = self._make_specs()
-        self._names = list(self._specs)
-        self._slices = {}
-        k = 0
-        for name, spec in self._specs.items():
-            self._slices[name] = slice(k, k + spec.size)
-            k += spec.size
-        self.n_params = k
+        self._layout = ParameterLayout("pcc-statics", self._specs)
+        self._slices = self._layout.slices
+        self.n_params = self._layout.size
         self._build()
         self._maps: dict[tuple[str, int], ca.Function] = {}
         self._kin_cache: dict[tuple, ca.Function] = {}
@@ -271,24 +267,11 @@ class PccStaticsModel(Model):
         return description_assumptions(self.robot)
 
     def nominal_vector(self) -> np.ndarray:
-        return np.concatenate([np.broadcast_to(np.asarray(s.nominal, float), (s.size,)) for s in self._specs.values()])
+        return self._layout.nominal.copy()
 
     def pack(self, params: dict | None) -> np.ndarray:
         """{name: value} (missing names at nominal) -> the packed parameter vector."""
-        theta = self.nominal_vector()
-        for name, value in (params or {}).items():
-            if name not in self._slices:
-                raise ModelInputError(f"model 'pcc-statics' has no parameter {name!r}; "
-                                      f"parameters: {', '.join(self._names)}")
-            sl = self._slices[name]
-            try:
-                theta[sl] = np.broadcast_to(np.asarray(value, dtype=float), (sl.stop - sl.start,))
-            except ValueError:
-                raise ModelInputError(f"parameter {name!r} takes {sl.stop - sl.start} values, "
-                                      f"got {np.size(value)}") from None
-        if not np.all(np.isfinite(theta)):
-            raise ModelInputError("model parameters must be finite")
-        return theta
+        return self._layout.pack(params)
 
     def param_slices(self) -> dict[str, slice]:
         return dict(self._slices)
