@@ -47,8 +47,14 @@ def by_direction(prep: Prepared, rows: np.ndarray, r: np.ndarray, meas: np.ndarr
         out["hysteresis_model_m"] = float(np.nanmean(pred_gap))
         # residual difference between the branches at matched commands: what the model misses
         out["hysteresis_residual_m"] = float(np.nanmean(np.linalg.norm(r[a] - r[b], axis=-1)))
-        out["band_vs_load"] = band_vs_load(prep, pairs[:, 0], np.nanmean(meas_gap, axis=-1))
+        out["band_vs_load"] = band_vs_load(prep, pairs[:, 0], _marker_mean(meas_gap))
     return out
+
+
+def _marker_mean(gap: np.ndarray) -> np.ndarray:
+    """Mean over the markers of each pair, NaN (silently) where no marker of the pair was seen."""
+    seen = np.isfinite(gap).sum(axis=-1)
+    return np.where(seen > 0, np.nansum(gap, axis=-1) / np.maximum(seen, 1), np.nan)
 
 
 def band_vs_load(prep: Prepared, rows: np.ndarray, gap: np.ndarray) -> dict:
