@@ -8,22 +8,21 @@ import pytest
 
 from planner.validation.suites import diagnosis as suite
 
-MISSED = {   # (generator, row prefix) -> why it is expected to fail today (figures: the latest measured run,
-             # quick = 5 recordings; partial = the first recordings of the full run, see docs/diagnosis.md)
-    ("independent", "single hidden effect"): "partial full run: 4 / 6 (displacement friction and tension "
-                                             "compression not named); quick: tension dead band read as backlash "
-                                             "+ creep, displacement creep not named",
-    ("independent", "two hidden effects"): "partial full run: 3 / 6 (creep missed in every displacement pair: "
-                                           "elasticity + creep read as elasticity alone twice, compression + "
-                                           "creep as nothing)",
-    ("independent", "right effects named"): "partial full run: 0 / 7 within 1.3 x (median 2.9 x, 1.77-4.21 x): "
-                                            "the constant-curvature kernel under a Cosserat rod",
-    ("independent", "ambiguity sets"): "partial full run (20 recordings): no ambiguity set given (a row without "
-                                       "sets fails)",
-    ("disk", "right effects named"): "partial full run: 4 / 6 within 1.3 x (pairs gravity + friction 1.36 x, "
-                                     "calibration offset + gravity 1.44 x)",
-    ("disk", "weak protocol"): "partial full run: 2 of 2 disagree (weak-backlash-0 named tendon_friction, 3.1 x "
+MISSED = {   # (generator, row prefix) -> why it is expected to fail today (figures: the full test-seed run of
+             # 2026-12-18, 72 recordings, code at 9bab501; docs/diagnosis.md)
+    ("disk", "single hidden effect"): "full run: 13 / 14 (92.9 % < 95 %): creep-0 read as calibration_offset "
+                                      "(3.3 x floor)",
+    ("disk", "weak protocol"): "full run: 2 of 2 disagree (weak-backlash-0 named tendon_friction, 3.1 x "
                                "floor; weak-creep-0 nothing named with coverage adequate)",
+    ("independent", "single hidden effect"): "full run: 19 / 30 (63 %): creep and friction (displacement), calibration "
+                                             "offset (both) and compression (tension) not named; the tension dead "
+                                             "band read as backlash + creep",
+    ("independent", "two hidden effects"): "full run: 4 / 8 (creep missed beside every displacement effect: "
+                                           "elasticity + creep read as elasticity alone, compression + creep as "
+                                           "compression or nothing)",
+    ("independent", "right effects named"): "full run: 2 / 23 within 1.3 x (median 2.87 x): the constant-curvature "
+                                            "kernel under a Cosserat rod",
+    ("independent", "ambiguity sets"): "full run: no ambiguity set given in 46 recordings (a row without sets fails)",
 }
 
 
