@@ -136,11 +136,7 @@ class PccKernel:
         agg = np.zeros((mp, self.m))
         agg[np.arange(mp), self.piece_of] = 1.0
         if jacobian:
-            sizes = self.role_sizes()
-            dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
-            dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
-            dPu = np.empty((N, S, 3, self.n))
-            dRu = np.empty((N, S, 3, 3, self.n))
+            dP, dR, dPu, dRu = _derivative_buffers(self.role_sizes(), N, S, self.n)
         for gi, (rows, g) in enumerate(_groups(gravity, N)):
             params["gravity"] = g
             theta = self.model.pack(params)
@@ -159,11 +155,8 @@ class PccKernel:
                 dP["tendon_angle"][rows] = Dp[..., sl["tendon_angle_offset"]][..., :self.n]
                 dR["tendon_angle"][rows] = Dr[..., sl["tendon_angle_offset"]][..., :self.n]
                 if self.actuation == "displacement":
-                    dk = -params["tendon_stiffness"] ** 2                   # d k / d compliance
-                    dP["tendon_compliance"][rows] = (Dp[..., sl["tendon_stiffness"]] @ dk)[..., None]
-                    dR["tendon_compliance"][rows] = (Dr[..., sl["tendon_stiffness"]] @ dk)[..., None]
-                    dP["tendon_hardening"][rows] = Dp[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
-                    dR["tendon_hardening"][rows] = Dr[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
+                    for D, out in ((Dp, dP), (Dr, dR)):
+                        _tendon_role_columns(out, rows, D, sl, params["tendon_stiffness"])
                     dPu[rows] = Dp[..., sl["zero_offset"]][..., :self.n]
                     dRu[rows] = Dr[..., sl["zero_offset"]][..., :self.n]
                 else:
@@ -173,6 +166,23 @@ class PccKernel:
         if jacobian:
             out.dP, out.dR, out.dPu, out.dRu = dP, dR, dPu, dRu
         return out
+
+
+def _derivative_buffers(sizes: dict[str, int], N: int, S: int, n: int):
+    """Zeroed d positions, d frames per role and per actuator for N samples at S stations."""
+    dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
+    dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
+    return dP, dR, np.zeros((N, S, 3, n)), np.zeros((N, S, 3, 3, n))
+
+
+def _tendon_role_columns(out: dict, rows: np.ndarray, D: np.ndarray, sl: dict, k: np.ndarray | None) -> None:
+    """The tendon roles' columns from the model parameters' (``D``: derivatives per packed
+    parameter): compliance through the series stiffness ``k`` (d k / d compliance = -k^2), one
+    hardening for all tendons; each where the kernel has that role."""
+    if "tendon_compliance" in out:
+        out["tendon_compliance"][rows] = (D[..., sl["tendon_stiffness"]] @ (-k ** 2))[..., None]
+    if "tendon_hardening" in out:
+        out["tendon_hardening"][rows] = D[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
 
 
 def series_stiffness(k: np.ndarray, compliance: float) -> np.ndarray:
@@ -214,6 +224,10 @@ class ModelKernel:
         self.stations = tuple(float(s) for s in stations)
         self.n = model.n_actuators
 
+    def assumptions(self) -> list[dict[str, str]]:
+        """None declared: the model takes the description as it is."""
+        return []
+
 
 class MarkerKernel(ModelKernel):
     """A model with the ``marker_frames`` capability on a batch (see the module doc): one call per
@@ -233,10 +247,6 @@ class MarkerKernel(ModelKernel):
         self.nominal = {name: np.broadcast_to(np.asarray(spec.nominal, float), (spec.size,)).copy()
                         for name, spec in specs.items()}
         self._warm: dict = {}
-
-    def assumptions(self) -> list[dict[str, str]]:
-        """None declared: the model takes the description as it is."""
-        return []
 
     def role_sizes(self) -> dict[str, int]:
         sizes = {"stiffness_scale": self.m}
@@ -279,10 +289,7 @@ class MarkerKernel(ModelKernel):
         R = np.empty((N, S, 3, 3))
         T = np.zeros((N, self.n))
         if jacobian:
-            dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
-            dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
-            dPu = np.empty((N, S, 3, self.n))
-            dRu = np.empty((N, S, 3, 3, self.n))
+            dP, dR, dPu, dRu = _derivative_buffers(sizes, N, S, self.n)
         sl = self.slices
         for gi, (rows, g) in enumerate(_groups(gravity, N)):
             if "gravity" in sizes:
@@ -305,13 +312,8 @@ class MarkerKernel(ModelKernel):
                 if role in sizes:
                     dP[role][rows] = Dp[..., sl[ROLE_PARAMETERS[role]]]
                     dR[role][rows] = Dr[..., sl[ROLE_PARAMETERS[role]]]
-            if "tendon_compliance" in sizes:
-                dk = -params["tendon_stiffness"] ** 2                         # d k / d compliance
-                dP["tendon_compliance"][rows] = (Dp[..., sl["tendon_stiffness"]] @ dk)[..., None]
-                dR["tendon_compliance"][rows] = (Dr[..., sl["tendon_stiffness"]] @ dk)[..., None]
-            if "tendon_hardening" in sizes:
-                dP["tendon_hardening"][rows] = Dp[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
-                dR["tendon_hardening"][rows] = Dr[..., sl["tendon_hardening"]].sum(axis=-1, keepdims=True)
+            for D, out in ((Dp, dP), (Dr, dR)):
+                _tendon_role_columns(out, rows, D, sl, params.get("tendon_stiffness"))
             dPu[rows] = Dp[..., self.n_params:]
             dRu[rows] = Dr[..., self.n_params:]
         out = KernelOut(P, R, T)
@@ -333,10 +335,6 @@ class GenericKernel(ModelKernel):
         self.m = specs[self.stiff_name].size if self.stiff_name else 1
         self.has_tendon_k = "tendon_stiffness" in specs
         self.takes_gravity = model.capabilities.gravity
-
-    def assumptions(self) -> list[dict[str, str]]:
-        """None declared: a generic model takes the description as it is."""
-        return []
 
     def role_sizes(self) -> dict[str, int]:
         sizes = {"stiffness_scale": self.m}
@@ -395,10 +393,7 @@ class GenericKernel(ModelKernel):
         if not jacobian:
             return out
         sizes = self.role_sizes()
-        dP = {r: np.zeros((N, S, 3, k)) for r, k in sizes.items()}
-        dR = {r: np.zeros((N, S, 3, 3, k)) for r, k in sizes.items()}
-        dPu = np.zeros((N, S, 3, self.n))
-        dRu = np.zeros((N, S, 3, 3, self.n))
+        dP, dR, dPu, dRu = _derivative_buffers(sizes, N, S, self.n)
         span = np.abs(U).max(axis=0) + 1e-9
         for i in range(N):
             for j in range(self.n):
