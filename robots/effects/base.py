@@ -61,6 +61,14 @@ class SampleContext:
     def N(self) -> int:
         return int(self.u.shape[0])
 
+    @property
+    def sample_step(self) -> float:
+        """The median interval between samples (s; 1 without two distinct times): the time scale of
+        the lag-type effects' bounds."""
+        dt = np.diff(self.t)
+        dt = dt[dt > 0]
+        return float(np.median(dt)) if dt.size else 1.0
+
     def segments(self):
         """(start, stop) row ranges of the trials."""
         ends = list(self.starts[1:]) + [self.N]

@@ -27,9 +27,7 @@ START_BREADTH = 0.5  # the nominal spread (with amplitude 0 it changes nothing; 
 
 
 def _tau_bounds(ctx: SampleContext) -> tuple[float, float]:
-    dt = np.diff(ctx.t)
-    dt = dt[dt > 0]
-    step = float(np.median(dt)) if dt.size else 1.0
+    step = ctx.sample_step
     durations = [float(ctx.t[b - 1] - ctx.t[a]) for a, b in ctx.segments() if b - a > 1]
     longest = max(durations) if durations else 10.0 * step
     return max(0.5 * step, 1e-3), max(2.0 * longest, 5.0 * step)

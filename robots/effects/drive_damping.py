@@ -27,12 +27,6 @@ MAX_STEPS = 8.0      # the longest lag considered, in sample intervals
 SPEED_SPREAD = 2.0   # the command speeds (90th / 10th percentile while moving) must differ this much
 
 
-def _step(ctx: SampleContext) -> float:
-    dt = np.diff(ctx.t)
-    dt = dt[dt > 0]
-    return float(np.median(dt)) if dt.size else 1.0
-
-
 class DriveDamping(Effect):
     name = "drive_damping"
     summary = "viscous damping of the drive: the actuation lags the command by tau x its speed"
@@ -42,7 +36,7 @@ class DriveDamping(Effect):
     memory = True
 
     def parameters(self, ctx: SampleContext) -> dict[str, ParamSpec]:
-        return {"tau": ParamSpec(0.0, 0.0, MAX_STEPS * _step(ctx), "s",
+        return {"tau": ParamSpec(0.0, 0.0, MAX_STEPS * ctx.sample_step, "s",
                                  doc="drive time constant b / k (damping over drive stiffness)")}
 
     def input(self, u: np.ndarray, ctx: SampleContext, p: dict, state: ModelState) -> np.ndarray:
