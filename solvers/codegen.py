@@ -16,9 +16,13 @@ import shutil
 import subprocess
 import tempfile
 from pathlib import Path
-from typing import Callable
+from typing import Callable, TypeVar
 
 import casadi as ca
+
+from solvers.errors import SolverError
+
+T = TypeVar("T")
 
 #: bump when the generated code changes shape, so stale libraries are not loaded
 FORMAT = 1
@@ -55,8 +59,9 @@ def build_library(functions: list[ca.Function], tag: str, compiler: str,
                   note: Callable[[str], None] = lambda message: None, sources: tuple[Path, ...] = (),
                   defines: tuple[str, ...] = ()) -> Path:
     """Generate C for ``functions``, compile it with the hand-written ``sources`` (``defines``:
-    ``NAME=VALUE`` for them) into the cached library of ``tag`` and return its path. Raises OSError / subprocess.SubprocessError when compiling fails. The library appears
-    atomically (temp file + rename), so concurrent builders never load a half-written file."""  # noqa: E501
+    ``NAME=VALUE`` for them) into the cached library of ``tag`` and return its path. Raises
+    OSError / subprocess.SubprocessError when compiling fails. The library appears atomically
+    (temp file + rename), so concurrent builders never load a half-written file."""
     target = library_path(tag)
     with tempfile.TemporaryDirectory() as tmp:
         cg = ca.CodeGenerator(f"{tag}.c", {"with_header": False})
@@ -82,3 +87,40 @@ def build_library(functions: list[ca.Function], tag: str, compiler: str,
 def load_library(path: Path, names: list[str]) -> dict[str, ca.Function]:
     """The named functions of a compiled library (RuntimeError when it cannot be loaded)."""
     return {name: ca.external(name, str(path)) for name in names}
+
+
+
+def source_digest(*sources: Path) -> str:
+    """Short digest of the hand-written sources compiled into a library (part of its cache key);
+    a missing source digests as missing, and building then fails with its OSError."""
+    digest = hashlib.sha256()
+    for source in sources:
+        try:
+            digest.update(source.read_bytes())
+        except OSError:
+            digest.update(b"<missing>")
+    return digest.hexdigest()[:12]
+
+
+def load_cached(tag: str, names: list[str], build: Callable[[str], object], make: Callable[[dict], T], what: str,
+                required: bool, on_failure: Callable[[str], None] = lambda reason: None) -> T | None:
+    """``make`` applied to the named functions of the cached library ``tag``; when the library is
+    absent, ``build(compiler)`` makes it first. None when that is not possible (no compiler, a
+    failed build or load: the caller keeps its uncompiled path; ``on_failure`` is told why a build
+    or load failed); with ``required`` a :class:`SolverError` naming ``what`` instead."""
+    try:
+        path = library_path(tag)
+        if not path.is_file():
+            compiler = find_compiler()
+            if compiler is None:
+                if required:
+                    raise SolverError(f"{what} needs a C compiler ($CC, cc or gcc); none found")
+                return None
+            build(compiler)
+        return make(load_library(path, names))
+    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
+        reason = str(exc).splitlines()[0]
+        if required:
+            raise SolverError(f"{what} could not be built or loaded: {reason}") from None
+        on_failure(reason)
+        return None

@@ -16,8 +16,6 @@ reports non-convergence rather than trying harder; the caller then falls back to
 from __future__ import annotations
 
 import ctypes
-import hashlib
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -29,7 +27,6 @@ from scipy.linalg.lapack import dgetri
 
 from solvers import codegen
 from solvers.collocation import CondensedSolver, Transcription
-from solvers.errors import SolverError
 
 CHORD_SOURCE = Path(__file__).with_name("chord.c")   # package data: pyproject must ship solvers/*.c
 _P = ctypes.c_void_p
@@ -171,19 +168,9 @@ def load_compiled(tr: Transcription, n_params: int, key: str, required: bool,
     """The compiled solver of ``tr`` from the library cached under ``key``, generated and compiled
     first when absent (a minute for a rod; ``note`` is told before). None when that is not
     possible (no compiler, a failed build); with ``required`` a :class:`SolverError` instead."""
-    try:
-        tag = f"newton_{codegen.cache_key(key, hashlib.sha256(CHORD_SOURCE.read_bytes()).hexdigest()[:12])}"
-        path = codegen.library_path(tag)
-        if not path.is_file():
-            compiler = codegen.find_compiler()
-            if compiler is None:
-                if required:
-                    raise SolverError("the compiled solver needs a C compiler ($CC, cc or gcc); none found")
-                return None
-            build(build_functions(tr, n_params, tag), tag, compiler, note)
-        functions = codegen.load_library(path, [f"{tag}_residual", f"{tag}_jacobian"])
-        return CompiledNewton(tr, functions[f"{tag}_residual"], functions[f"{tag}_jacobian"], path)
-    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
-        if required:
-            raise SolverError(f"the compiled solver could not be built or loaded: {str(exc).splitlines()[0]}") from None
-        return None
+    tag = f"newton_{codegen.cache_key(key, codegen.source_digest(CHORD_SOURCE))}"
+    residual, jacobian = f"{tag}_residual", f"{tag}_jacobian"
+    return codegen.load_cached(
+        tag, [residual, jacobian], lambda compiler: build(build_functions(tr, n_params, tag), tag, compiler, note),
+        lambda functions: CompiledNewton(tr, functions[residual], functions[jacobian], codegen.library_path(tag)),
+        "the compiled solver", required)

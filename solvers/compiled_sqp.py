@@ -17,9 +17,7 @@ Jacobian); the Jacobian comes from the forward solver's library when loaded, els
 from __future__ import annotations
 
 import ctypes
-import hashlib
 import math
-import subprocess
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
@@ -31,7 +29,7 @@ from solvers import codegen
 from solvers.collocation import Transcription
 from solvers.compiled_newton import CHORD_SOURCE, CompiledNewton
 from solvers.errors import SolverError
-from solvers.small_qp import bounded_least_squares, warm_qp
+from solvers.small_qp import closest_step, warm_qp
 
 SQP_SOURCE = Path(__file__).with_name("sqp.c")   # includes chord.c
 _P = ctypes.c_void_p
@@ -145,10 +143,7 @@ class CompiledSQP:
         A, b = self.A[:m * n_t].reshape(m, n_t), self.b[:m]
         du, feasible, self.active = warm_qp(v["h"], v["ref"], A, b, v["qlo"], v["qhi"], self.active)
         if not feasible:  # not reachable within this step: move to the closest tip instead
-            u_minus_lo = -v["ref"]
-            mu = math.sqrt(problem.effort_weight)
-            du = bounded_least_squares(np.vstack([A, mu * np.diag(1.0 / problem.span)]),
-                                       np.concatenate([b, -mu * u_minus_lo / problem.span]), v["qlo"], v["qhi"])
+            du = closest_step(A, b, problem.effort_weight, problem.span, -v["ref"], v["qlo"], v["qhi"])
         v["du"][:] = du
 
 
@@ -167,24 +162,15 @@ def load_compiled_sqp(tr: Transcription, dgdact: ca.Function, jacobian: ca.Funct
     the n x n_t sensitivity of the residual to the actuation), built first when absent (seconds);
     ``jacobian`` (w, p) -> dG/dw serves the factorisations. None when that is not possible;
     with ``required`` a :class:`SolverError` instead."""
-    try:
-        sources = hashlib.sha256(SQP_SOURCE.read_bytes() + CHORD_SOURCE.read_bytes()).hexdigest()[:12]
-        tag = f"sqp_{codegen.cache_key(key, sources)}"
-        path = codegen.library_path(tag)
-        if not path.is_file():
-            compiler = codegen.find_compiler()
-            if compiler is None:
-                if required:
-                    raise SolverError("the compiled inverse statics needs a C compiler ($CC, cc or gcc); none found")
-                return None
-            residual = f"{tag}_residual"
-            codegen.build_library(build_functions(tr, dgdact, n_params, tag), tag, compiler, note, (SQP_SOURCE,),
-                                  (f"RESIDUAL={residual}", f"RESIDUAL_WORK={residual}_work",
-                                   f"DGDACT={tag}_dgdact", f"DGDACT_WORK={tag}_dgdact_work"))
-        functions = codegen.load_library(path, [f"{tag}_residual"])
-        return CompiledSQP(tr, functions[f"{tag}_residual"], jacobian, path, E, act, length)
-    except (OSError, subprocess.SubprocessError, RuntimeError) as exc:
-        if required:
-            raise SolverError(f"the compiled inverse statics could not be built or loaded: "
-                              f"{str(exc).splitlines()[0]}") from None
-        return None
+    tag = f"sqp_{codegen.cache_key(key, codegen.source_digest(SQP_SOURCE, CHORD_SOURCE))}"
+    residual = f"{tag}_residual"
+
+    def build(compiler: str) -> None:
+        codegen.build_library(build_functions(tr, dgdact, n_params, tag), tag, compiler, note, (SQP_SOURCE,),
+                              (f"RESIDUAL={residual}", f"RESIDUAL_WORK={residual}_work",
+                               f"DGDACT={tag}_dgdact", f"DGDACT_WORK={tag}_dgdact_work"))
+
+    return codegen.load_cached(
+        tag, [residual], build,
+        lambda functions: CompiledSQP(tr, functions[residual], jacobian, codegen.library_path(tag), E, act, length),
+        "the compiled inverse statics", required)

@@ -5,6 +5,8 @@ to drive tip errors to 1e-9 m."""
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 
@@ -48,6 +50,16 @@ def bounded_least_squares(A: np.ndarray, b: np.ndarray, lo: np.ndarray, hi: np.n
         free = free & (x > lo) & (x < hi)
     return x
 
+
+
+def closest_step(A: np.ndarray, b: np.ndarray, effort_weight: float, span: np.ndarray, above_lower: np.ndarray,
+                 lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """The step toward the closest reachable tip when the tip rows ``A du = b`` cannot be met
+    within the step bounds [lo, hi]: least squares on the tip error plus the effort (the actuation
+    ``above_lower`` its minimum, scaled by ``span``, weighted by ``effort_weight``)."""
+    mu = math.sqrt(effort_weight)
+    return bounded_least_squares(np.vstack([A, mu * np.diag(1.0 / span)]),
+                                 np.concatenate([b, -mu * above_lower / span]), lo, hi)
 
 def equality_bounded_qp(h: np.ndarray, ref: np.ndarray, A: np.ndarray, b: np.ndarray, lo: np.ndarray,
                         hi: np.ndarray, tol: float = 1e-12, max_iter: int = 100) -> tuple[np.ndarray, bool]:

@@ -12,11 +12,12 @@ of the registration's Jacobian columns).
   ``reg_rotation`` (rotation vector about a closed-form Kabsch guess), ``reg_translation``,
   ``reg_marker_offset`` (each marker's offset along the backbone tangent), ``reg_delay`` (the
   tracker's lag behind the command stream, 0 to 1 sample: the rig's timing, applied to the
-  commands before any effect), then ``<effect>.<param>`` for each effect. A marker at arc length s with offset o is predicted as
-  ``R_reg (p'(s) + R_b(s) (o + d e_z)) + t`` with p' the backbone positions after the output-port
-  effects (a linear map over the stations: axial compression), p itself without them. Its
-  Jacobian is exact through the kernel and by finite differences through the effects' sequence maps.
-"""  # noqa: E501
+  commands before any effect), then ``<effect>.<param>`` for each effect. A marker at arc length s
+  with offset o is predicted as ``R_reg (p'(s) + R_b(s) (o + d e_z)) + t`` with p' the backbone
+  positions after the output-port effects (a linear map over the stations: axial compression), p
+  itself without them. Its Jacobian is exact through the kernel and by finite differences through
+  the effects' sequence maps.
+"""
 
 from __future__ import annotations
 

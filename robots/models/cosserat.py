@@ -9,7 +9,6 @@ load stations, then reused for every solve (warm-started from the previous solut
 
 from __future__ import annotations
 
-import math
 import sys
 import time
 from dataclasses import dataclass, field
@@ -30,7 +29,7 @@ from solvers.compiled_newton import CompiledNewton, load_compiled
 from solvers.compiled_sqp import CompiledSQP, SQPProblem, load_compiled_sqp
 from solvers.errors import SolverError
 from solvers.newton import BufferedFunction, NewtonSolver, SparsePattern
-from solvers.small_qp import bounded_least_squares, warm_qp
+from solvers.small_qp import closest_step, warm_qp
 
 VARIANTS = ("cosserat", "kirchhoff")
 COMPILED_MODES = ("off", "auto", "on")
@@ -115,7 +114,7 @@ class RodProblem:
         jacobian = (self.compiled.jacobian if self.compiled is not None
                     else compiled_newton.build_functions(self.tr, self.P.size, "rod")[1])
         return load_compiled_sqp(self.tr, self.dG_dact.fun, jacobian, self.P.size, self.code_key(), self.E,
-                                 self.P["act"], self.L, required, _note)
+                                 self.P["act"], self.L, required, stderr_note)
 
     # -- symbolic construction -------------------------------------------------------------------
     def section_of(self, s_si: float) -> int:
@@ -413,11 +412,8 @@ class RodProblem:
         rate = np.linalg.norm(v[None] + np.cross(u[None], ri) + dri, axis=-1)
         active = (s_c[None, :] * L < self.ends[:, None]).astype(float)
         lengths = np.sum(weights[None, :] * rate * active, axis=1) * L
-        out = np.zeros(self.n_t)
-        for i in range(self.n_t):
-            rest = self.ends[i] * math.sqrt(1 + (p[P["r"]][i] * self.twist[i]) ** 2)
-            out[i] = rest - float(lengths[i])
-        return out
+        rest = self.ends * np.sqrt(1 + (p[P["r"]] * self.twist) ** 2)
+        return rest - lengths
 
     def tensions(self, w: np.ndarray, p: np.ndarray) -> np.ndarray:
         if not self.layout.displacement:
@@ -425,7 +421,8 @@ class RodProblem:
         return w[self.tr.y_index[-1, -1, self.layout.tension_slice()]] * self.scales.force
 
 
-def _note(message: str) -> None:
+def stderr_note(message: str) -> None:
+    """What the compiled paths announce (a build, a fallback), on stderr where progress goes."""
     print(f"crp: {message}", file=sys.stderr, flush=True)
 
 
@@ -504,7 +501,7 @@ class CosseratModel(Model):
         self._batch: dict[tuple, Any] = {}       # batched shooting functions per set of stations (marker_frames)
         prob = self.problem(tuple(load_stations))
         if compiled != "off":
-            prob.compiled = load_compiled(prob.tr, prob.P.size, prob.code_key(), compiled == "on", _note)
+            prob.compiled = load_compiled(prob.tr, prob.P.size, prob.code_key(), compiled == "on", stderr_note)
             prob.compiled_sqp = prob.load_compiled_sqp(compiled == "on")
 
     @classmethod
@@ -955,9 +952,7 @@ class CosseratModel(Model):
                                                  self._active if self._active is not None
                                                  and self._active.size == u.size else None)
             if not feasible:  # not reachable within this step: move to the closest tip instead
-                mu = math.sqrt(problem.effort_weight)
-                du = bounded_least_squares(np.vstack([A, mu * np.diag(1.0 / span)]),
-                                           np.concatenate([b, -mu * (u - lo) / span]), step_lo, step_hi)
+                du = closest_step(A, b, problem.effort_weight, span, u - lo, step_lo, step_hi)
             du = np.clip(u + du, lo, hi) - u
             w = w + w_newton + S @ du
             u = u + du

@@ -24,7 +24,6 @@ sample, one back-substitution per parameter and actuator).
 
 from __future__ import annotations
 
-import subprocess
 from dataclasses import dataclass
 
 import casadi as ca
@@ -32,6 +31,7 @@ import numpy as np
 
 from robots.errors import ModelInputError
 from robots.models.base import ParameterLayout
+from robots.models.cosserat import stderr_note
 from solvers import codegen
 from solvers.errors import SolverError
 
@@ -211,17 +211,10 @@ class BatchRod:
         key = codegen.cache_key("cosserat_batch", FORMULATION, self.prob.code_key(), self.stations,
                                 FIRST_PASSES, STAGE_PASSES, RK_STEP, self.names)
         tag = f"cosserat_batch_{key}"
-        path = codegen.library_path(tag)
-        try:
-            if not path.is_file():
-                compiler = codegen.find_compiler()
-                if compiler is None:
-                    return None
-                codegen.build_library([fun], tag, compiler, _note)
-            return codegen.load_library(path, [fun.name()])[fun.name()]
-        except (OSError, RuntimeError, subprocess.SubprocessError) as exc:
-            _note(f"batched Cosserat residual not compiled ({str(exc).splitlines()[0]}); using the CasADi VM")
-            return None
+        return codegen.load_cached(
+            tag, [fun.name()], lambda compiler: codegen.build_library([fun], tag, compiler, stderr_note),
+            lambda functions: functions[fun.name()], "the batched Cosserat residual", False,
+            lambda reason: stderr_note(f"batched Cosserat residual not compiled ({reason}); using the CasADi VM"))
 
     # -- numerics --------------------------------------------------------------------------
     def _mapped(self, fun: ca.Function, N: int) -> ca.Function:
@@ -424,8 +417,3 @@ class BatchRod:
             return X[:, 6:] * self.prob.scales.force
         return np.asarray(U, dtype=float).copy()
 
-
-def _note(message: str) -> None:
-    import sys
-
-    print(f"crp: {message}", file=sys.stderr, flush=True)
